@@ -2,7 +2,8 @@
 
 Rendering module: takes arrays (water vertices, body dicts), never solver objects. Passes:
   1. ripples: ring particles, top-down orthographic, into their own float texture;
-  2. opaque: the pool floor and the bodies, into a colour + depth texture pair;
+  2. opaque: the pool floor and the bodies, into a colour + depth texture pair (the floor
+     is drawn once per camera into its own pair and blitted under the bodies each frame);
   3. water: the opaque colour and depth are copied (one blit) into textures, and the water
      is drawn over the opaque picture, sampling those copies (depth fade, foam, refraction)
      and the ripple layer.
@@ -312,6 +313,15 @@ class Renderer:
         self._frame_color = ctx.texture(size, 4)
         self._frame_depth = ctx.depth_texture(size)
         self._final_fbo = ctx.framebuffer([self._frame_color], self._frame_depth)
+        # colour only: `draw` blits this to the caller's framebuffer (a blit with depth needs
+        # matching depth formats, which a window's need not have)
+        self._present_fbo = ctx.framebuffer([self._frame_color])
+        # the floor never moves: drawn once per camera into its own colour + depth pair and
+        # blitted under the bodies each frame (a full-screen pass saved per frame)
+        self._floor_color = ctx.texture(size, 4)
+        self._floor_depth = ctx.depth_texture(size)
+        self._floor_fbo = ctx.framebuffer([self._floor_color], self._floor_depth)
+        self._floor_key = None
 
         # texture units, fixed for the life of the renderer
         for prog, unit in (
@@ -536,6 +546,7 @@ class Renderer:
         if flip:  # rows come back top first from `read`, so no copy to flip the image
             proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ proj
         vp = _mat(proj @ view)
+        self._view_proj = vp
         for prog in (self._p_floor, self._p_body, self._p_water):
             prog["view_proj"].write(vp)
         self._p_water["view"].write(_mat(view))
@@ -552,12 +563,20 @@ class Renderer:
         import moderngl
 
         ctx = self.ctx
+        key = (self._view_proj, self._mesh_key)
+        if key != self._floor_key:  # a new camera or floor: draw the floor once
+            self._floor_fbo.use()
+            ctx.viewport = (0, 0, self.width, self.height)
+            self._floor_fbo.clear(*self.style.background, 1.0, depth=1.0)
+            ctx.enable(moderngl.DEPTH_TEST)
+            ctx.depth_func = "<"
+            self._floor_vao.render(moderngl.TRIANGLES)
+            self._floor_key = key
+        ctx.copy_framebuffer(self._final_fbo, self._floor_fbo)  # colour and depth
         self._final_fbo.use()
         ctx.viewport = (0, 0, self.width, self.height)
-        self._final_fbo.clear(*self.style.background, 1.0, depth=1.0)
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "<"
-        self._floor_vao.render(moderngl.TRIANGLES)
         if bodies is None:
             return
         sel = bodies["active"]
@@ -656,6 +675,10 @@ class Renderer:
         self._frame(False, vertices, mesh, t, waves, bodies, camera, ripples)
         target.use()
         self.ctx.viewport = (0, 0, self.width, self.height)
+        if tuple(target.size) == (self.width, self.height):
+            # a blit is a copy on llvmpipe; the full-screen shader pass cost ~5 ms of CPU
+            self.ctx.copy_framebuffer(target, self._present_fbo)
+            return
         self.ctx.disable(moderngl.DEPTH_TEST)
         self._frame_color.use(0)
         self._comp_vao.render(moderngl.TRIANGLES, vertices=3)
