@@ -213,6 +213,43 @@ def test_shader_wave_heights_match_the_solver(renderer, fresh):
         r.release()
 
 
+def _moving_pool_frames(r, camera, n=8):
+    s = R.example_scene()
+    rip = R.Ripples(seed=0)
+    out = []
+    for k in range(n):  # the bodies move 0.3 units a frame: rings spawn and spread
+        b = dict(s["bodies"])
+        b["position"] = s["bodies"]["position"] + np.array([0.3 * k, 0, 0.1 * k], np.float32)
+        out.append(r.render(s["vertices"], s["mesh"], s["t"] + 0.1 * k, s["waves"], b, camera, rip))
+    return out
+
+
+@pytest.mark.parametrize("camera", ["three_quarter", "top"])
+def test_shader_variants_leave_the_pixels_unchanged(renderer, camera, monkeypatch):
+    # Triangles are drawn with the foam / ripple terms left out where _cull shows they are
+    # 0; the frame must be the one the full shader on every triangle gives, bit for bit.
+    from jaxwater.render import _renderer
+
+    seen = []
+
+    def spy(*args, **kwargs):
+        cls = classes(*args, **kwargs)
+        seen.append(np.bincount(cls, minlength=4))
+        return cls
+
+    classes = _renderer.water_classes
+    monkeypatch.setattr(_renderer, "water_classes", spy)
+    split = _moving_pool_frames(renderer, camera)
+    monkeypatch.setattr(_renderer, "water_classes", lambda *a, **k: np.full_like(spy(*a, **k), 3))
+    full = _moving_pool_frames(renderer, camera)
+    for a, b in zip(split, full, strict=True):
+        assert np.array_equal(a, b)
+    counts = np.sum(seen[: len(split)], axis=0)
+    print(f"{camera}: triangles plain / foam / ripples / both over 8 frames: {counts}")
+    assert counts[0] > 0.3 * counts.sum()  # the split does leave work out
+    assert counts[2] + counts[3] > 0  # and rings were live
+
+
 def test_waves_move_the_rendered_surface(renderer):
     s = R.example_scene(spring=20.0)
     a = renderer.render(s["vertices"], s["mesh"], 0.0, s["waves"], camera="top")

@@ -24,6 +24,7 @@ import numpy as np
 
 from ._bodies import BOX, CAPSULE, SPHERE, check_bodies
 from ._camera import Camera
+from ._cull import FOAM, RIPPLES, water_classes
 from ._geometry import Floor, box_mesh, capsule_mesh, floor_mesh, noise_texture, sphere_mesh
 
 __all__ = ["MAX_SIZE", "OpenGLUnavailableError", "Renderer", "Style", "create_context"]
@@ -134,16 +135,82 @@ class Style:
         return dataclasses.replace(self, **changes)
 
 
-def _shader_source(name: str) -> str:
-    """A GLSL file from jaxwater/render/shaders, with `#include "x.glsl"` lines expanded."""
+def _shader_source(name: str, defines: dict | None = None) -> str:
+    """A GLSL file from jaxwater/render/shaders, with `#include "x.glsl"` lines expanded and
+    ``#define NAME value`` lines for ``defines`` put after its #version line."""
     root = resources.files("jaxwater.render").joinpath("shaders")
     text = root.joinpath(name).read_text(encoding="utf-8")
-    return re.sub(
+    text = re.sub(
         r'^#include "([\w.]+)"\s*$',
         lambda m: root.joinpath(m.group(1)).read_text(encoding="utf-8"),
         text,
         flags=re.M,
     )
+    if defines:
+        head, rest = text.split("\n", 1)
+        text = "\n".join([head, *(f"#define {k} {int(v)}" for k, v in defines.items()), rest])
+    return text
+
+
+class _Member:
+    def __init__(self, owner, name):
+        self._owner, self._name = owner, name
+
+    @property
+    def value(self):
+        return self._owner._values[self._name][1]
+
+    @value.setter
+    def value(self, v):
+        self._owner._set(self._name, "value", v)
+
+    def write(self, data: bytes) -> None:
+        self._owner._set(self._name, "write", data)
+
+
+class _Variants:
+    """One program compiled in #define variants and set as one: uniform values are kept and
+    given to every variant, including those built later (on first use).
+
+    Args:
+        build: function(defines dict) -> moderngl Program.
+    """
+
+    def __init__(self, build):
+        self._build = build
+        self._progs: dict = {}
+        self._values: dict = {}
+
+    def get(self, **defines):
+        key = tuple(sorted(defines.items()))
+        if key not in self._progs:
+            prog = self._build(defines)
+            for name, (how, v) in self._values.items():
+                self._apply(prog, name, how, v)
+            self._progs[key] = prog
+        return self._progs[key]
+
+    @staticmethod
+    def _apply(prog, name, how, v):
+        if name in prog:  # a variant may have optimised a uniform away
+            if how == "write":
+                prog[name].write(v)
+            else:
+                prog[name].value = v
+
+    def _set(self, name, how, v):
+        self._values[name] = (how, v)
+        for prog in self._progs.values():
+            self._apply(prog, name, how, v)
+
+    def __contains__(self, name) -> bool:
+        return True
+
+    def __getitem__(self, name) -> _Member:
+        return _Member(self, name)
+
+    def programs(self) -> list:
+        return list(self._progs.values())
 
 
 def _check_size(name: str, v) -> int:
@@ -220,10 +287,10 @@ class Renderer:
         self._build()
 
     # ---- set-up -------------------------------------------------------------------------
-    def _program(self, vert: str, frag: str | None = None, varyings=()):
+    def _program(self, vert: str, frag: str | None = None, varyings=(), defines=None):
         kw = {"vertex_shader": _shader_source(vert)}
         if frag is not None:
-            kw["fragment_shader"] = _shader_source(frag)
+            kw["fragment_shader"] = _shader_source(frag, defines)
         if varyings:
             kw["varyings"] = list(varyings)
         return self.ctx.program(**kw)
@@ -232,13 +299,19 @@ class Renderer:
         ctx = self.ctx
         self._p_floor = self._program("floor.vert.glsl", "floor.frag.glsl")
         self._p_body = self._program("body.vert.glsl", "body.frag.glsl")
-        self._p_water = self._program("water.vert.glsl", "water.frag.glsl")
+        # the water shader's variants (ORTHO, FOAM, RIPPLES), compiled on first use
+        self._p_water = _Variants(
+            lambda d: self._program("water.vert.glsl", "water.frag.glsl", defines=d)
+        )
         self._p_capture = self._program("water.vert.glsl", varyings=["v_world"])
         self._p_comp = self._program("composite.vert.glsl", "composite.frag.glsl")
         self._p_ripple = self._program("ripple.vert.glsl", "ripple.frag.glsl")
 
         # 8-bit noise: llvmpipe filters unorm8 textures much faster than float ones
         noise = (noise_texture(256) * 255 + 0.5).astype(np.uint8)
+        # the foam noise's largest value (+ one step for the filter's rounding): water whose
+        # foam cut-off is above it shows no foam (see _cull)
+        self._foam_max = (int(noise[..., 0].max()) + 1) / 255.0
         self._noise = ctx.texture((256, 256), 1, np.ascontiguousarray(noise[..., 0]).tobytes())
         self._noise.build_mipmaps()
         import moderngl
@@ -375,10 +448,12 @@ class Renderer:
         key = (tuple(mesh.shape), float(mesh.spacing), tuple(mesh.origin))
         if key == self._mesh_key:
             return
+        for vao in getattr(self, "_water_vaos", {}).values():
+            vao.release()
+        self._water_vaos = {}
         for name in (
             "_positions",
             "_water_ibo",
-            "_water_vao",
             "_capture_vao",
             "_floor_vbo",
             "_floor_ibo",
@@ -397,10 +472,9 @@ class Renderer:
 
         self._positions.filter = (moderngl.NEAREST, moderngl.NEAREST)
         tris = np.ascontiguousarray(np.asarray(mesh.triangles), dtype=np.int32)
-        self._water_ibo = ctx.buffer(tris.tobytes())
-        self._water_vao = ctx.vertex_array(
-            self._p_water, [], index_buffer=self._water_ibo, index_element_size=4
-        )
+        self._tris = tris
+        # rewritten every frame: the triangles sorted by shader variant (see _water_pass)
+        self._water_ibo = ctx.buffer(tris.tobytes(), dynamic=True)
         self._capture_vao = ctx.vertex_array(self._p_capture, [])
         self._n_indices = tris.size
         self._n_vertices = nx * nz
@@ -431,6 +505,9 @@ class Renderer:
         self._ripple_tex.repeat_x = self._ripple_tex.repeat_y = False
         self._ripple_fbo = ctx.framebuffer([self._ripple_tex])
         self._ripple_rect = rect
+        # world size of one ripple texel: the layer is bilinear, so it reads non-zero up to
+        # a texel beyond the rings' quads
+        self._ripple_texel = max(rect[2] / rsize[0], rect[3] / rsize[1])
         self._p_ripple["pool"].value = rect
         self._p_water["pool"].value = rect
         self._mesh_key = key
@@ -510,9 +587,10 @@ class Renderer:
         return h
 
     # ---- passes ---------------------------------------------------------------------------
-    def _ripple_pass(self, ripples, bodies, v, waves, t) -> bool:
+    def _ripple_pass(self, ripples, bodies, v, waves, t):
+        """Update and draw the ripple layer; returns the live particles, or None."""
         if ripples is None:
-            return False
+            return None
         if bodies is not None and len(bodies["kind"]):
             surf = self._surface_under(v, waves, t, bodies["position"][:, [0, 2]])
             ripples.update(t, bodies, surface=surf)
@@ -538,7 +616,7 @@ class Renderer:
             self.ctx.blend_func = (moderngl.ONE, moderngl.ONE)
             self._ripple_vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=k)
             self.ctx.disable(moderngl.BLEND)
-        return k > 0  # no live rings: the water skips the layer's texture read
+        return parts if k else None  # no live rings: no triangle reads the layer
 
     def _camera_uniforms(self, cam: Camera, flip: bool):
         view = cam.view_matrix()
@@ -596,9 +674,72 @@ class Renderer:
             inst.write(data.tobytes())
             vao.render(moderngl.TRIANGLES, instances=k)
 
-    def _water_pass(self, v, use_ripples: bool) -> None:
+    def _water_heights(self, v, waves, t) -> np.ndarray:
+        """(V, 3) float64 water positions as the vertex shader draws them (waves added)."""
+        p = v.astype(np.float64)
+        if waves is not None:
+            a = waves.as_arrays()
+            if len(a["amplitude"]):
+                arg = np.outer(p[:, 0], a["kx"]) + np.outer(p[:, 2], a["kz"])
+                p[:, 1] += (a["amplitude"] * np.sin(arg + (a["omega"] * t + a["phase"]))).sum(-1)
+        return p
+
+    def _variant_ranges(self, v, waves, t, bodies, cam, parts):
+        """Sort the water triangles by shader variant into the index buffer; returns
+        [(foam, ripples, first index, index count)] (see _cull for why it is exact)."""
+        s = self.style
+        # the thickness below which foam can show, plus a margin for depth precision
+        thin = s.foam_distance * self._foam_max / s.foam_amount
+        if self._foam_max >= s.foam_amount:
+            reach = math.inf
+        else:
+            if cam.ortho:
+                cos_min = 1.0
+            else:  # the frame's corner rays are the most oblique
+                proj = cam.projection_matrix(self.width / self.height)
+                cos_min = 1.0 / math.sqrt(1.0 + proj[0, 0] ** -2 + proj[1, 1] ** -2)
+            reach = thin / cos_min * 1.05 + 0.05
+        rings = grid = None
+        if parts is not None:
+            e = parts["radius"] + 3.0 * parts["width"] + 2.0 * self._ripple_texel
+            c = parts["center"].astype(np.float64)
+            rings = np.concatenate([c - e[:, None], c + e[:, None]], axis=1)
+            x0, z0, sx, sz = self._ripple_rect
+            cell = max(sx, sz) / 64.0
+            grid = (np.array([x0, z0]), cell, (int(sx / cell) + 1, int(sz / cell) + 1))
+        cls = water_classes(
+            self._water_heights(v, waves, t),
+            self._tris,
+            reach=reach,
+            floor=self.floor,
+            bounds=self.bounds,
+            bodies=bodies,
+            rings=rings,
+            ring_grid=grid,
+        )
+        order = np.argsort(cls, kind="stable")
+        self._water_ibo.write(np.ascontiguousarray(self._tris[order]).tobytes())
+        counts = np.bincount(cls, minlength=4)
+        out, first = [], 0
+        for c in range(4):
+            if counts[c]:
+                out.append((bool(c & FOAM), bool(c & RIPPLES), first, 3 * int(counts[c])))
+                first += 3 * int(counts[c])
+        return out
+
+    def _water_vao(self, ortho: bool, foam: bool, ripples: bool):
+        key = (ortho, foam, ripples)
+        if key not in self._water_vaos:
+            prog = self._p_water.get(ORTHO=ortho, FOAM=foam, RIPPLES=ripples)
+            self._water_vaos[key] = self.ctx.vertex_array(
+                prog, [], index_buffer=self._water_ibo, index_element_size=4
+            )
+        return self._water_vaos[key]
+
+    def _water_pass(self, v, waves, t, bodies, cam, parts) -> None:
         import moderngl
 
+        ranges = self._variant_ranges(v, waves, t, bodies, cam, parts)
         ctx = self.ctx
         # the water samples the opaque colour/depth while depth-testing against them: copy
         ctx.copy_framebuffer(self._copy_fbo, self._final_fbo)
@@ -614,17 +755,18 @@ class Renderer:
         self._positions.write(v)
         self._positions.use(4)
         self._normal_noise.use(5)
-        self._p_water["use_ripples"].value = int(use_ripples)
-        self._water_vao.render(moderngl.TRIANGLES, vertices=self._n_indices)
+        for foam, ripples, first, count in ranges:
+            vao = self._water_vao(cam.ortho, foam, ripples)
+            vao.render(moderngl.TRIANGLES, vertices=count, first=first)
 
     def _frame(self, flip, vertices, mesh, t, waves, bodies, camera, ripples):
         v, t = self._inputs(vertices, mesh, waves, t)
         b = check_bodies(bodies)
         cam = Camera.resolve(camera, self.bounds, self.width / self.height)
-        use_ripples = self._ripple_pass(ripples, b, v, waves, t)
+        parts = self._ripple_pass(ripples, b, v, waves, t)
         self._camera_uniforms(cam, flip)
         self._opaque_pass(b)
-        self._water_pass(v, use_ripples)
+        self._water_pass(v, waves, t, b, cam, parts)
 
     # ---- public ---------------------------------------------------------------------------
     @_current
@@ -755,6 +897,7 @@ class Renderer:
                 moderngl.Buffer,
             )
             objs = [o for o in vars(self).values() if isinstance(o, kinds)]
+            objs += [*self._water_vaos.values(), *self._p_water.programs()]
             for vao, inst, vbo, ibo in self._body.values():
                 objs += [vao, inst, vbo, ibo]
             for kind in kinds:  # vertex arrays and framebuffers before what they use

@@ -5,7 +5,13 @@
 //   foam          = step(depth fade(foam_distance = 0.5) * foam_amount (1.1), scrolling noise)
 //   refraction of the opaque scene colour by noise normals, fresnel and specular;
 //   ripples       = a top-down particle layer, smoothstep-cut at 0.85 and blended as foam.
-// Four texture reads per pixel; the slowly varying terms come from the vertex stage.
+// The slowly varying terms come from the vertex stage.
+// Compiled in variants by #define (the loader puts them after #version): llvmpipe runs both
+// sides of every branch, uniform or not, so only a compile-time switch saves work.
+//   ORTHO:   the top camera's linear depth;
+//   FOAM:    the foam lines (the renderer leaves them out for triangles deep enough and far
+//            enough from every opaque surface that the step is 0 there);
+//   RIPPLES: the ripple layer (left out for triangles away from every live ring).
 uniform sampler2D scene_color;
 uniform sampler2D scene_depth;
 uniform sampler2D foam_noise;   // r: gradient noise in [0, 1]
@@ -13,7 +19,6 @@ uniform sampler2D ripple_tex;
 uniform vec2 viewport;
 uniform float near;
 uniform float far;
-uniform int ortho;
 uniform float time;
 
 uniform vec3 shallow_color;
@@ -33,7 +38,6 @@ uniform vec3 sun_color;
 uniform float specular;
 uniform vec4 pool;              // ripple texture rectangle: x0, z0, size_x, size_z
 uniform float ripple_cutoff;
-uniform int use_ripples;
 
 in vec3 v_world;
 in float v_eye_depth;
@@ -42,9 +46,12 @@ in vec2 v_light;
 out vec4 frag;
 
 float eye_depth(float d) {
-    if (ortho == 1) return near + d * (far - near);
+#if ORTHO
+    return near + d * (far - near);
+#else
     float z = d * 2.0 - 1.0;
     return 2.0 * near * far / (far + near - z * (far - near));
+#endif
 }
 
 void main() {
@@ -63,15 +70,18 @@ void main() {
     col = mix(col, sky_color, v_light.x);
     col += sun_color * specular * v_light.y;
 
-    // foam lines where the water is thin: step(fade(0.5) * 1.1, noise), anti-aliased
+    float foam = 0.0;
+#if FOAM
+    // foam lines where the water is thin: step(fade(0.5) * 1.1, noise), anti-aliased on the
+    // foam side of the step only, so noise below the cut-off never makes foam (as in step)
     float foam_fade = clamp(thickness / foam_distance, 0.0, 1.0) * foam_amount;
     float noise = texture(foam_noise, (v_world.xz + foam_scroll * time) / foam_tile).r;
     float aa = max(fwidth(noise), 1e-3);
-    float foam = smoothstep(foam_fade - aa, foam_fade + aa, noise);
-
-    if (use_ripples == 1) {
-        float r = texture(ripple_tex, (v_world.xz - pool.xy) / pool.zw).r;
-        foam = max(foam, smoothstep(1.0 - ripple_cutoff, ripple_cutoff, r));
-    }
+    foam = smoothstep(foam_fade, foam_fade + aa, noise);
+#endif
+#if RIPPLES
+    float r = texture(ripple_tex, (v_world.xz - pool.xy) / pool.zw).r;
+    foam = max(foam, smoothstep(1.0 - ripple_cutoff, ripple_cutoff, r));
+#endif
     frag = vec4(mix(col, foam_color, foam), 1.0);
 }
