@@ -3,8 +3,9 @@
 Rows: the paper pool (31 x 41 vertices) with three bodies, all passes (ripples, opaque,
 water) at 1280 x 720 with the readback; the same at 640 x 360; a 256 x 256 vertex mesh with
 the same bodies at 1280 x 720; and a pyvista off-screen screenshot of that 256^2 mesh at
-1280 x 720 (update the points, render, read back), all in the same run. Medians over repeats;
-CPU ms per frame counts all threads (llvmpipe rasterises on every core).
+1280 x 720 (update the points, render, read back), all in the same run; then the paper pool's
+frame split into its passes. Medians over repeats; CPU ms per frame counts all threads
+(llvmpipe rasterises on every core), and is the steadier figure on a shared machine.
 """
 
 from __future__ import annotations
@@ -60,6 +61,57 @@ def _renderer_case(width, height, scene, n_frames):
         return _time_frames(frame, n_frames)
     finally:
         r.release()
+
+
+def _pass_breakdown(width, height, scene, n_frames=40):
+    """Median wall and CPU ms of each pass of `Renderer.render` (glFinish after each, so
+    a pass's rasterising is counted in it; the sum is a little over a plain frame's time)."""
+    from jaxwater import render as R
+    from jaxwater.render._bodies import check_bodies
+    from jaxwater.render._camera import Camera
+
+    r = R.Renderer(width, height)
+    rip = R.Ripples(seed=0)
+    ctx = r.ctx
+    names = ("inputs", "ripples", "opaque (floor blit + bodies)", "water", "readback")
+    wall = {n: [] for n in names}
+    cpu = {n: [] for n in names}
+    out = np.empty((height, width, 3), np.uint8)
+    try:
+        for k in range(n_frames + 2):
+            b = dict(scene["bodies"])
+            b["position"] = scene["bodies"]["position"] + np.array([0.02 * k, 0, 0], np.float32)
+            t = scene["t"] + 0.02 * k
+            ctx.__enter__()
+            marks = []
+
+            def mark(marks=marks):
+                ctx.finish()
+                marks.append((time.perf_counter(), _cpu()))
+
+            mark()
+
+            v, t = r._inputs(scene["vertices"], scene["mesh"], scene["waves"], t)
+            bb = check_bodies(b)
+            cam = Camera.resolve("three_quarter", r.bounds, width / height)
+            mark()
+            parts = r._ripple_pass(rip, bb, v, scene["waves"], t)
+            mark()
+            r._camera_uniforms(cam, True)
+            r._opaque_pass(bb)
+            mark()
+            r._water_pass(v, scene["waves"], t, bb, cam, parts)
+            mark()
+            r._final_fbo.read_into(out, components=3, alignment=1)
+            mark()
+            if k < 2:  # warm: shader variants compile on first use
+                continue
+            for i, n in enumerate(names):
+                wall[n].append(marks[i + 1][0] - marks[i][0])
+                cpu[n].append(marks[i + 1][1] - marks[i][1])
+    finally:
+        r.release()
+    return [(n, float(np.median(wall[n])), float(np.median(cpu[n]))) for n in names]
 
 
 def _pyvista_case(width, height, scene, n_frames):
@@ -122,6 +174,14 @@ def main() -> None:
             f"| {1000 * main:.1f} | {idle:.0f} |"
         )
     print(f"\n(load average while measuring: {os.getloadavg()[0]:.1f} on {cores} cores)")
+    passes = _pass_breakdown(1280, 720, pool)
+    print("\n#### Per pass, paper pool at 1280x720 (glFinish after each pass; medians)\n")
+    print("| pass | wall ms | CPU ms, all threads |")
+    print("|---|---:|---:|")
+    for name, w, c in passes:
+        print(f"| {name} | {1000 * w:.1f} | {1000 * c:.1f} |")
+    tw, tc = sum(p[1] for p in passes), sum(p[2] for p in passes)
+    print(f"| total | {1000 * tw:.1f} | {1000 * tc:.1f} |")
     ratio = rows[3][2] / rows[2][2]
     print(
         f"\n256^2 mesh at 1280x720: jaxwater.render (all passes) is {ratio:.1f}x the frame rate"

@@ -19,7 +19,6 @@ uniform sampler2D ripple_tex;
 uniform vec2 viewport;
 uniform float near;
 uniform float far;
-uniform float time;
 
 uniform vec3 shallow_color;
 uniform vec3 deep_color;
@@ -29,20 +28,13 @@ uniform float deep_alpha;
 uniform vec3 foam_color;
 uniform float foam_distance;
 uniform float foam_amount;
-uniform float foam_tile;        // world units per noise texture tile (foam)
-uniform vec2 foam_scroll;       // world units per second
-uniform float refraction;       // screen-space offset per unit noise gradient
-uniform float screen_flip;      // 1, or -1 when the frame is rendered upside down
-uniform vec3 sky_color;
-uniform vec3 sun_color;
-uniform float specular;
-uniform vec4 pool;              // ripple texture rectangle: x0, z0, size_x, size_z
 uniform float ripple_cutoff;
 
-in vec3 v_world;
 in float v_eye_depth;
 in vec2 v_grad;
-in vec2 v_light;
+in vec4 v_light;
+in vec2 v_foam_uv;
+in vec2 v_ripple_uv;
 out vec4 frag;
 
 float eye_depth(float d) {
@@ -62,25 +54,21 @@ void main() {
 
     // refraction: the opaque scene at an offset that shrinks to 0 where the water is thin,
     // so bodies at the water line do not bleed into it
-    // (screen_flip = -1 when rendering upside down for a top-first readback, so the offset
-    // points the same way on screen either way)
-    vec2 uv_r = uv + refraction * vec2(v_grad.x, v_grad.y * screen_flip) * clamp(thickness, 0.0, 1.0);
-    vec3 scene = texture(scene_color, uv_r).rgb;
+    vec3 scene = texture(scene_color, uv + v_grad * clamp(thickness, 0.0, 1.0)).rgb;
     vec3 col = mix(scene, water, mix(shallow_alpha, deep_alpha, fade));
-    col = mix(col, sky_color, v_light.x);
-    col += sun_color * specular * v_light.y;
+    col = col * v_light.x + v_light.yzw;  // fresnel towards the sky, the sun's specular
 
     float foam = 0.0;
 #if FOAM
     // foam lines where the water is thin: step(fade(0.5) * 1.1, noise), anti-aliased on the
     // foam side of the step only, so noise below the cut-off never makes foam (as in step)
     float foam_fade = clamp(thickness / foam_distance, 0.0, 1.0) * foam_amount;
-    float noise = texture(foam_noise, (v_world.xz + foam_scroll * time) / foam_tile).r;
+    float noise = texture(foam_noise, v_foam_uv).r;
     float aa = max(fwidth(noise), 1e-3);
     foam = smoothstep(foam_fade, foam_fade + aa, noise);
 #endif
 #if RIPPLES
-    float r = texture(ripple_tex, (v_world.xz - pool.xy) / pool.zw).r;
+    float r = texture(ripple_tex, v_ripple_uv).r;
     foam = max(foam, smoothstep(1.0 - ripple_cutoff, ripple_cutoff, r));
 #endif
     frag = vec4(mix(col, foam_color, foam), 1.0);

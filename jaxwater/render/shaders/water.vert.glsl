@@ -4,7 +4,9 @@
 // jaxwater.waves at each vertex's (x, z). Normals by central differences of the deformed grid
 // plus the waves' analytic slope.
 // The lighting terms that vary slowly (noise normal, fresnel, specular, refraction offset) are
-// computed here per vertex: on llvmpipe (Mesa's CPU rasteriser) per-pixel work is the cost.
+// computed here per vertex, and so is everything linear in the world position (the foam and
+// ripple texture coordinates): on llvmpipe (Mesa's CPU rasteriser) per-pixel work is the
+// cost, every arithmetic operation of it measurably so.
 #include "common.glsl"
 uniform sampler2D positions;
 uniform sampler2D normal_noise;  // rg: gradient of a tileable noise, mapped to [0, 1]
@@ -19,10 +21,20 @@ uniform vec2 normal_scroll;
 uniform float normal_strength;
 uniform vec3 sun_dir;
 uniform float shininess;
+uniform float refraction;      // screen-space offset per unit noise gradient
+uniform float screen_flip;     // 1, or -1 when the frame is rendered upside down
+uniform vec3 sky_color;
+uniform vec3 sun_color;
+uniform float specular;
+uniform float foam_tile;       // world units per noise texture tile (foam)
+uniform vec2 foam_scroll;      // world units per second
+uniform vec4 pool;             // ripple texture rectangle: x0, z0, size_x, size_z
 out vec3 v_world;
 out float v_eye_depth;
-out vec2 v_grad;       // noise gradient: tilts the normal and offsets the refraction
-out vec2 v_light;      // (fresnel, specular)
+out vec2 v_grad;       // refraction offset: the noise gradient x refraction, in screen axes
+out vec4 v_light;      // (1 - fresnel, fresnel * sky + specular * sun): col * x + yzw
+out vec2 v_foam_uv;    // foam noise texture coordinate (scrolling)
+out vec2 v_ripple_uv;  // ripple layer texture coordinate
 
 vec3 vertex(int ix, int iz) {
     ix = clamp(ix, 0, grid.x - 1);
@@ -47,13 +59,19 @@ void main() {
 
     vec2 g = textureLod(normal_noise, (p.xz + normal_scroll * time) / normal_tile, 0.0).rg;
     g = (g - 0.5) * 2.0;
-    v_grad = g;
+    // (screen_flip = -1 when rendering upside down for a top-first readback, so the offset
+    // points the same way on screen either way)
+    v_grad = refraction * vec2(g.x, g.y * screen_flip);
     n = normalize(n + normal_strength * vec3(g.x, 0.0, g.y));
     vec3 v = ortho == 1 ? -view_forward : normalize(eye - p);
     float ndv = max(dot(n, v), 0.0);
     float fresnel = 0.02 + 0.98 * pow(1.0 - ndv, 5.0);  // Schlick, water F0 = 0.02
     vec3 h = normalize(sun_dir + v);
-    v_light = vec2(fresnel, pow(max(dot(n, h), 0.0), shininess));
+    float spec = pow(max(dot(n, h), 0.0), shininess);
+    // mix(col, sky, fresnel) + sun * specular * spec, folded into one multiply-add per pixel
+    v_light = vec4(1.0 - fresnel, fresnel * sky_color + (specular * spec) * sun_color);
+    v_foam_uv = (p.xz + foam_scroll * time) / foam_tile;
+    v_ripple_uv = (p.xz - pool.xy) / pool.zw;
 
     v_world = p;
     v_eye_depth = -(view * vec4(p, 1.0)).z;
