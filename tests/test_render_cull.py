@@ -23,30 +23,89 @@ def _boxes():
     return p.min(1), p.max(1)
 
 
-def _sphere(x, z, r):
+def _bodies():
+    """A sphere, a long capsule turned 30 degrees about y, and a flat box, at the water line."""
+    c, sn = np.cos(np.pi / 12), np.sin(np.pi / 12)  # half of 30 degrees
     return {
-        "kind": np.array([0]),
-        "position": np.array([[x, 0.0, z]]),
-        "size": np.array([[r, 0.0, 0.0]]),
+        "kind": np.array([0, 1, 2]),
+        "position": np.array([[2.0, 0.1, 3.0], [-2.0, -0.2, -4.0], [3.0, 0.0, -6.0]]),
+        "quaternion": np.array([[1.0, 0, 0, 0], [c, 0, sn, 0], [1.0, 0, 0, 0]]),
+        "size": np.array([[1.0, 0, 0], [0.5, 2.5, 0], [1.5, 0.4, 0.6]]),
+        "active": np.array([True, True, True]),
     }
 
 
-def test_foam_only_near_walls_and_bodies():
-    reach = 0.6
-    floor = Floor()
-    cls = water_classes(P, TRIS, reach=reach, floor=floor, bounds=BOUNDS, bodies=_sphere(2, 3, 1))
-    lo, hi = _boxes()
+def _surface_points(floor, bodies):
+    """Dense samples of the opaque surfaces near the pool, to measure distances by brute
+    force: the floor (its height field on a 0.1 grid, and 0.005 apart across each steep
+    wall) and the bodies' surfaces (sphere, capsule, box). Returns (floor (N, 3), bodies)."""
+    from jaxwater.render._bodies import rotation_matrices
+
     x0, x1, z0, z1 = BOUNDS
-    edge = floor.wall + reach
-    from_wall = np.minimum.reduce([lo[:, 0] - x0, x1 - hi[:, 0], lo[:, 2] - z0, z1 - hi[:, 2]])
-    d_body = np.linalg.norm(np.maximum(np.maximum(lo - [2, 0, 3], [2, 0, 3] - hi), 0), axis=1)
-    want = (from_wall < edge) | (d_body < 1 + reach)
-    np.testing.assert_array_equal((cls & FOAM) > 0, want)
-    assert 0.2 < want.mean() < 0.6 and not (cls & RIPPLES).any()
+    X, Z = np.meshgrid(np.arange(x0 - 1, x1 + 1, 0.1), np.arange(z0 - 1, z1 + 1, 0.1))
+    xz = [np.c_[X.ravel(), Z.ravel()]]
+    across = np.arange(-0.05, floor.wall + 0.05, 0.005)
+    for lo_, hi_, fixed, sign, axis in (
+        (z0, z1, x0, 1, 0),
+        (z0, z1, x1, -1, 0),
+        (x0, x1, z0, 1, 1),
+        (x0, x1, z1, -1, 1),
+    ):
+        A, T = np.meshgrid(fixed + sign * across, np.arange(lo_, hi_, 0.03))
+        xz.append(np.c_[A.ravel(), T.ravel()] if axis == 0 else np.c_[T.ravel(), A.ravel()])
+    xz = np.concatenate(xz)
+    floor_pts = np.c_[xz[:, 0], floor.height(BOUNDS, xz[:, 0], xz[:, 1]), xz[:, 1]]
+    rng = np.random.default_rng(1)
+    n = 20000
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    q = bodies["quaternion"] / np.linalg.norm(bodies["quaternion"], axis=1)[:, None]
+    pts = []
+    for k, pos, size, r in zip(
+        bodies["kind"], bodies["position"], bodies["size"], rotation_matrices(q), strict=True
+    ):
+        if k == 0:
+            local = size[0] * u
+        elif k == 1:  # two half spheres and the band between them
+            caps = size[0] * u + np.c_[np.sign(u[:, 0]) * size[1], np.zeros((n, 2))]
+            t, ang = rng.uniform(-size[1], size[1], n), rng.uniform(0, 2 * np.pi, n)
+            local = np.concatenate([caps, np.c_[t, size[0] * np.cos(ang), size[0] * np.sin(ang)]])
+        else:  # points on the six faces
+            local = rng.uniform(-1, 1, (3 * n, 3))
+            face = rng.integers(0, 3, 3 * n)
+            local[np.arange(3 * n), face] = np.sign(local[np.arange(3 * n), face])
+            local *= size
+        pts.append(pos + local @ r.T)
+    return floor_pts, np.concatenate(pts)
+
+
+def test_plain_triangles_are_out_of_reach_of_every_surface():
+    from scipy.spatial import cKDTree
+
+    reach = 0.6
+    floor, bodies = Floor(), _bodies()
+    cls = water_classes(P, TRIS, reach=reach, floor=floor, bounds=BOUNDS, bodies=bodies)
+    tree = cKDTree(np.concatenate(_surface_points(floor, bodies)))
+    # 28 points on each triangle (a barycentric grid 1/6 apart, ~0.04 world units)
+    i, j = np.meshgrid(np.arange(7), np.arange(7))
+    keep = i + j <= 6
+    w = np.stack([i[keep], j[keep], 6 - i[keep] - j[keep]], -1) / 6.0
+    samples = np.einsum("sk,tkd->tsd", w, P[TRIS])
+    dist = tree.query(samples.reshape(-1, 3))[0].reshape(len(TRIS), -1).min(1)
+    plain = (cls & FOAM) == 0
+    print(
+        f"plain {plain.mean():.2f}; closest plain triangle {dist[plain].min():.3f}, reach {reach}"
+    )
+    assert dist[plain].min() >= reach - 0.02  # conservative (0.02: the sampling's spacing)
+    # and not far more than needed: most triangles well beyond the reach are plain (the
+    # bodies' bounding spheres and the wall band are loose on purpose: a tighter cover,
+    # spheres along a capsule and the walls' planes, measured no faster per frame)
+    assert plain[dist > 2 * reach + 0.75].mean() > 0.8
+    assert 0.3 < plain.mean() < 0.8 and not (cls & RIPPLES).any()
 
 
 def test_inactive_bodies_shallow_floor_shore_and_no_reach():
-    body = _sphere(0, 0, 1) | {"active": np.array([False])}
+    body = _bodies() | {"active": np.array([False, False, False])}
     base = water_classes(P, TRIS, reach=0.6, floor=Floor(), bounds=BOUNDS)
     off = water_classes(P, TRIS, reach=0.6, floor=Floor(), bounds=BOUNDS, bodies=body)
     np.testing.assert_array_equal(base, off)  # an inactive body is not drawn
