@@ -8,7 +8,8 @@ a target curve from spring 30, damping 4 plus 2 % noise, the same start and box.
 - scipy: `scipy.optimize.least_squares` (trf, bounds) with 2-point finite differences on the
   NumPy rollout of `jaxwater.reference`.
 Times per fit after compile (medians), compile time, and a second process's start-to-first-
-fit time with the persistent compilation cache on (`jaxwater.fit.enable_compilation_cache`).
+fit time with the start-up cache on (`jaxwater.fit.enable_compilation_cache`: JAX's
+persistent compile cache plus the fit's traced programs saved with jax.export).
 Run: python benchmarks/bench_fit.py  (or python benchmarks/run.py).
 """
 
@@ -160,7 +161,9 @@ _CHILD = textwrap.dedent(
     })
     r = jf.fit(tg, progress=False)
     t_fit = time.time()
-    print(t_import - t_start, t_fit - t_import, t_fit - t_start, r.success)
+    jf.fit(tg, progress=False)
+    t_warm = time.time() - t_fit
+    print(t_import - t_start, t_fit - t_import, t_fit - t_start, r.success, t_warm)
     """
 )
 
@@ -177,9 +180,9 @@ def bench_second_process():
                 text=True,
                 check=True,
             )
-            imp, fit_s, total, ok = p.stdout.split()
-            n = len(os.listdir(cache))
-            out.append((float(imp), float(fit_s), float(total), ok == "True", n))
+            imp, fit_s, total, ok, warm = p.stdout.split()
+            n = sum(len(files) for _, _, files in os.walk(cache))
+            out.append((float(imp), float(fit_s), float(total), ok == "True", n, float(warm)))
     return out
 
 
@@ -216,12 +219,17 @@ def main() -> None:
     )
     print("\n### Start-to-first-fit of a fresh process (metric target, persistent cache)\n")
     print(
-        "| process | import + cache on (s) | first fit (s) | start to first fit (s) | reached "
-        "| cache files after |"
+        "| process | import + cache on (s) | first fit (s) | same fit again (s) | "
+        "start-up cost of the first fit (s) | start to first fit (s) | reached | cache files |"
     )
-    print("|---|---:|---:|---:|---|---:|")
-    for name, (imp, fs, tot, ok, n) in zip(("first (empty cache)", "second (cache filled)"), procs):
-        print(f"| {name} | {imp:.2f} | {fs:.2f} | {tot:.2f} | {ok} | {n} |")
+    print("|---|---:|---:|---:|---:|---:|---|---:|")
+    for name, (imp, fs, tot, ok, n, warm) in zip(
+        ("first (empty cache)", "second (cache filled)"), procs
+    ):
+        print(
+            f"| {name} | {imp:.2f} | {fs:.2f} | {warm:.2f} | {fs - warm:.2f} | {tot:.2f} | {ok} "
+            f"| {n} |"
+        )
 
 
 if __name__ == "__main__":

@@ -360,6 +360,109 @@ def test_enable_compilation_cache(tmp_path):
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "cache")
     finally:
         jax.config.update("jax_compilation_cache_dir", old)
+        _cache_off()
+
+
+def _cache_off():
+    from jaxwater.fit import _cache
+
+    _cache._ENABLED = None
+    _cache._LOADED.clear()
+
+
+def test_fit_programs_are_exported_then_loaded_without_tracing(tmp_path):
+    """The start-up cache: a fit saves its traced programs (jax.export); with the in-memory
+    copies dropped (as in a new process) the next fit loads them from disk instead of
+    tracing, and gives the same result. A damaged entry is traced and written again."""
+    from jaxwater.fit import _cache, enable_compilation_cache, fit, target_from_dict
+
+    tg = target_from_dict(
+        {
+            "test": {"kind": "landing", "mass": 2.0, "duration": 3.0, **SMALL},
+            "target": {"sag": 0.4},
+            "free": {"spring": [5.0, 100.0], "damping": [0.5, 30.0]},
+        }
+    )
+    old = jax.config.jax_compilation_cache_dir
+    try:
+        enable_compilation_cache(tmp_path)
+        before = dict(_cache.STATS)
+        r1 = fit(tg, progress=False)
+        files = sorted((tmp_path / "exported").glob("*.jaxexport"))
+        assert r1.success and len(files) >= 2  # the solver and the fresh-rollout check
+        assert _cache.STATS["exported"] - before["exported"] == len(files)
+        _cache._LOADED.clear()
+        mid = dict(_cache.STATS)
+        r2 = fit(tg, progress=False)
+        assert _cache.STATS["traced"] == mid["traced"]  # nothing traced again
+        assert _cache.STATS["loaded"] - mid["loaded"] == len(files)
+        assert r2.params == r1.params
+        files[0].write_bytes(b"not an exported program")
+        _cache._LOADED.clear()
+        r3 = fit(tg, progress=False)
+        assert r3.params == r1.params
+        assert _cache.STATS["traced"] == mid["traced"] + 1
+        assert files[0].read_bytes() != b"not an exported program"
+    finally:
+        jax.config.update("jax_compilation_cache_dir", old)
+        _cache_off()
+
+
+@pytest.mark.parametrize(
+    ("kind", "offset"), [("landing", 1.2), ("release", 1.2), ("impact", 1.2), ("landing", 0.0)]
+)
+def test_probe_curve_forward_sensitivities_are_exact(x64, kind, offset):
+    """The fixed-push probe curve's hand-derived JVP (state and tangents in one scan) equals
+    jax's own derivative of the plain rollout and central differences, for all four
+    parameters; reverse mode works through it. offset 0 puts the centre vertex on the push
+    point (the |d| -> 0 branch of Eq. 1)."""
+    test = SettlingTest(kind=kind, mass=2.0, duration=1.0, **SMALL)
+    mesh = test.mesh()
+    idx = mesh.nearest_vertex(0.0, 0.0)
+    n = 50
+
+    def fast(p):
+        prm = jw.WaterParams.__new__(jw.WaterParams)
+        for k, v in zip(("spring", "damping", "force_offset", "dt"), p):
+            object.__setattr__(prm, k, v)
+        return probe_curve(test, prm, mesh, n, checked=False)[1]
+
+    def plain(p):
+        prm = jw.WaterParams.__new__(jw.WaterParams)
+        for k, v in zip(("spring", "damping", "force_offset", "dt"), p):
+            object.__setattr__(prm, k, v)
+        if kind == "release":
+            st = _resting_state(prm, mesh, "fixed", test.force)
+            pushes = jw.Pushes.none()
+        else:
+            st = jw.WaterState.rest(mesh)
+            f = jnp.full((n, 1), test.force)
+            if kind == "impact":
+                f = jnp.zeros((n, 1)).at[0, 0].set(test.mass * test.speed / p[3])
+            nrm = jnp.zeros((n, 1, 3)).at[:, :, 1].set(1.0)
+            pushes = jw.Pushes(jnp.zeros((n, 1, 3)), nrm, f)
+        _, h = jw.rollout(prm, mesh, st, pushes, n, record=jw.probe(idx))
+        return -jnp.concatenate([st.displacement[idx, 1][None], h[:, 0]])
+
+    p = jnp.array([23.0, 3.0, offset, 0.02])
+    fj = jax.jit(fast)
+    np.testing.assert_allclose(fj(p), jax.jit(plain)(p), rtol=0, atol=1e-13)
+    jf, jp = jax.jit(jax.jacfwd(fast))(p), jax.jit(jax.jacfwd(plain))(p)
+    scale = float(jnp.max(jnp.abs(jp)))
+    assert scale > 1e-3
+    np.testing.assert_allclose(jf, jp, rtol=0, atol=1e-12 * scale)
+    jr = jax.jit(jax.jacrev(fast))(p)
+    np.testing.assert_allclose(jr, jp, rtol=0, atol=1e-12 * scale)
+    if offset == 0.0:
+        # The centre vertex starts on the push point, where Eq. 1 switches to its |d| -> 0
+        # branch (|d| < 1e-6): central differences across that switch mean nothing, so
+        # jax's derivative of the plain rollout above is the reference there.
+        return
+    eps = 1e-6
+    fd = jnp.stack(
+        [(fj(p.at[i].add(eps)) - fj(p.at[i].add(-eps))) / (2 * eps) for i in range(4)], -1
+    )
+    np.testing.assert_allclose(fd, jf, rtol=0, atol=1e-6 * scale)
 
 
 def test_free_dt_model_masks_the_curve_to_the_duration():

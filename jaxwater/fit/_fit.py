@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -32,6 +31,7 @@ import optimistix as optx
 from .. import metrics as exact
 from .._io import write_json
 from .._water import WaterParams, _params_from
+from ._cache import cached_jit
 from ._closed_form import closed_form_start
 from ._curve_metrics import METRICS, exact_metrics, smooth_metrics
 from ._settling import SettlingTest, probe_curve, probe_curve_np
@@ -101,7 +101,9 @@ def _z_of(values, lo, hi):
 def _model(spec: _Spec, z, args):
     p4 = args["base"].astype(z.dtype).at[jnp.array(spec.free_idx)].set(_theta(z, args))
     params = _params_from(p4[0], p4[1], p4[2], p4[3])
-    t, y = probe_curve(spec.test, params, None, spec.n_steps)
+    # The box was checked stable when the target was read and _theta stays strictly inside
+    # it, so the rollout needs no traced checks (and its program stays cacheable on disk).
+    t, y = probe_curve(spec.test, params, None, spec.n_steps, checked=False)
     mask = t <= spec.test.duration + 0.5 * params.dt  # samples are whole steps apart
     return t, y, mask
 
@@ -138,8 +140,14 @@ def fused_jacobian(fn):
     def _jvp(primals, tangents):
         z, args = primals
         dz, _ = tangents
-        jac, y = jax.jacfwd(lambda x: (fn(x, args), fn(x, args)), has_aux=True)(z)
-        return y, jac @ dz
+        # One pass for the primal and all m tangents (vmap over the basis; the primal is
+        # not batched, so it comes out once): not jacfwd with the primal as aux, which
+        # runs a second, separate primal rollout.
+        basis = jnp.eye(z.shape[0], dtype=z.dtype)
+        y, cols = jax.vmap(
+            lambda t: jax.jvp(lambda x: fn(x, args), (z,), (t,)), out_axes=(None, 0)
+        )(basis)
+        return y, cols.T @ dz
 
     return wrapped
 
@@ -182,7 +190,9 @@ def _solver(spec: _Spec, lm_steps: int, nm_steps: int):
             out["loss"] = jnp.sqrt(jnp.mean(r * r))
         return out
 
-    return eqx.filter_jit(jax.vmap(one))
+    # Exported across processes when the start-up cache is on: tracing this program
+    # (optimistix under vmap) takes seconds, loading it a few milliseconds.
+    return cached_jit("fit.solver", (spec, lm_steps, nm_steps), jax.vmap(one))
 
 
 @dataclass
@@ -325,7 +335,7 @@ def _scan_fn(spec: _Spec):
         v = jnp.sum(r * r)
         return jnp.where(jnp.isfinite(v), v, jnp.inf)
 
-    return jax.jit(jax.vmap(loss, in_axes=(0, None)))
+    return cached_jit("fit.scan", spec, jax.vmap(loss, in_axes=(0, None)))
 
 
 def _spread(target: Target, n: int = 8) -> list[dict[str, float]]:

@@ -129,7 +129,8 @@ def plot_curve(result, ax=None, path=None):
 def _grid_fn(test: SettlingTest, n_steps: int):
     def one(p4):
         params = _params_from(p4[0], p4[1], p4[2], p4[3])
-        t, y = probe_curve(test, params, None, n_steps)
+        # The grid is built positive and stable in `landscape`: no traced checks needed.
+        t, y = probe_curve(test, params, None, n_steps, checked=False)
         mask = t <= test.duration + 0.5 * params.dt
         m = exact_metrics(t, y, mask)
         return jnp.stack([m[k] for k in METRICS]), t, y

@@ -18,6 +18,7 @@ the hit normal), which keeps the vertex at distance force_offset from the offset
 
 from __future__ import annotations
 
+import functools
 import math
 
 import equinox as eqx
@@ -26,19 +27,19 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from .._mesh import Mesh, grid_mesh, surface_at
+from .._mesh import Mesh, float_dtype, grid_mesh, surface_at
 from .._water import (
+    _TINY_R2,
     Pushes,
     WaterParams,
     WaterState,
+    _check_params_concrete,
+    _checked,
     _from_rows,
     _params_from,
     _rest_rows,
     _step_rows,
     _to_rows,
-    probe,
-    rollout,
-    step,
 )
 
 __all__ = ["KINDS", "PUSH_MODES", "SettlingTest", "probe_curve"]
@@ -147,16 +148,140 @@ def _resting_state(params: WaterParams, mesh: Mesh, push: str, force) -> WaterSt
     return WaterState(displacement=u, velocity=jnp.zeros_like(u))
 
 
-def _recast_rollout(params, mesh, state, force_fn, n_steps, idx):
+def _recast_rollout(params, mesh, state, force_fn, n_steps, idx, checked):
+    # The pushes are made here from the (finite) state, so only the parameters need checks.
+    params = _checked(params) if checked else params
+    rest = _rest_rows(mesh, state.displacement.dtype)
+
     def body(st, i):
-        st = step(params, mesh, st, _recast_pushes(mesh, st, force_fn(i)))
+        pushes = _recast_pushes(mesh, st, force_fn(i))
+        st = _from_rows(_step_rows(params, rest, _to_rows(st), pushes))
         return st, st.displacement[idx, 1]
 
     _, ys = lax.scan(body, state, jnp.arange(n_steps))
     return ys
 
 
-def probe_curve(test: SettlingTest, params: WaterParams, mesh: Mesh | None = None, n_steps=None):
+def _tangent_rows(p4, dp4, rest, rows, drows, f, df):
+    """The tangent of one DESIGN.md step with one push at (0, 0, 0), normal up (hand-derived).
+
+    p4 = (spring, damping, force_offset, dt) and their tangents dp4; rows / drows: the six
+    (V,) state rows before the step and their tangents (any leading batch axes); f, df: the
+    push force (newtons) and its tangent, or None for no push. Mirrors `_water._step_rows`
+    and `_push_velocity` term by term (product rule). Returns the tangent rows after the step.
+    """
+    s, c, o, h = p4
+    ds, dc, do, dh = dp4
+    ux, uy, uz, vx, vy, vz = rows
+    dux, duy, duz, dvx, dvy, dvz = drows
+    if f is not None:
+        # d = p - q with q = (0, force_offset, 0); Eq. 1 adds d * sc to the velocity, with
+        # sc = F dt / ((1 + r^2) |d|), or -normal F dt where |d| is tiny.
+        dx, dy, dz = rest[0] + ux, rest[1] + uy - o, rest[2] + uz
+        ddx, ddy, ddz = dux, duy - do, duz
+        r2 = dx * dx + dy * dy + dz * dz
+        dr2 = 2.0 * (dx * ddx + dy * ddy + dz * ddz)
+        tiny = r2 < _TINY_R2
+        r2s = jnp.where(tiny, 1.0, r2)
+        w = 1.0 + r2
+        g = lax.rsqrt(r2s * w * w)
+        dg = g * (-0.5 * jnp.where(tiny, 0.0, dr2) / r2s - dr2 / w)
+        f_dt, df_dt = f * h, df * h + f * dh
+        sc, dsc = f_dt * g, df_dt * g + f_dt * dg
+        vx = vx + jnp.where(tiny, 0.0, dx * sc)
+        vy = vy + jnp.where(tiny, -f_dt, dy * sc)
+        vz = vz + jnp.where(tiny, 0.0, dz * sc)
+        dvx = dvx + jnp.where(tiny, 0.0, ddx * sc + dx * dsc)
+        dvy = dvy + jnp.where(tiny, -df_dt, ddy * sc + dy * dsc)
+        dvz = dvz + jnp.where(tiny, 0.0, ddz * sc + dz * dsc)
+    ks, dks = s * h, ds * h + s * dh
+    damp, ddamp = 1.0 - c * h, -(dc * h + c * dh)
+    out_u, out_v = [], []
+    for u, du, v, dv in ((ux, dux, vx, dvx), (uy, duy, vy, dvy), (uz, duz, vz, dvz)):
+        a = v - u * ks
+        vn = a * damp
+        dvn = (dv - du * ks - u * dks) * damp + a * ddamp
+        out_u.append(du + dvn * h + vn * dh)
+        out_v.append(dvn)
+    return (*out_u, *out_v)
+
+
+@functools.lru_cache(maxsize=64)
+def _fixed_probe_fn(n_steps: int, idx: int, pushed: bool):
+    """The fixed-push full-mesh probe rollout, with a forward-sensitivity JVP.
+
+    Returns f(p4, rest, rows0, forces) -> (n_steps,) y displacement of vertex ``idx`` after
+    each step. p4 = (spring, damping, force_offset, dt); rest: the mesh's three (V,) rest
+    rows (data: their tangent is ignored); rows0: the six (V,) starting rows;
+    forces: (n_steps,) push force per step (one push at the centre, normal up; unused when
+    ``pushed`` is False). The primal is `_step_rows`, the water kernel itself. Its JVP runs
+    the state and its tangents through the steps together in one scan (`_tangent_rows`):
+    the generic rule of the scan costs ~2x more per Jacobian on the paper pool (its
+    tangent loops re-derive the primal step several times over; benchmarks/bench_fit.py).
+    """
+
+    def pushes_of(p4, f):
+        if not pushed:
+            return Pushes.none()
+        pt = jnp.zeros((1, 3), p4.dtype)
+        return Pushes(pt, pt.at[0, 1].set(1.0), f[None])
+
+    def params_of(p4):
+        return _params_from(p4[0], p4[1], p4[2], p4[3])
+
+    @jax.custom_jvp
+    def run(p4, rs, rows0, forces):
+        prm = params_of(p4)
+
+        def body(rows, f):
+            rows = _step_rows(prm, rs, rows, pushes_of(p4, f))
+            return rows, rows[1][idx]
+
+        return lax.scan(body, rows0, forces, length=n_steps)[1]
+
+    @run.defjvp
+    def _jvp(primals, tangents):
+        p4, rs, rows0, forces = primals
+        dp4, _, drows0, dforces = tangents
+        prm = params_of(p4)
+        pp, dpp = tuple(p4[i] for i in range(4)), tuple(dp4[i] for i in range(4))
+
+        def body(carry, fs):
+            rows, drows = carry
+            f, df = fs if pushed else (None, None)
+            drows = _tangent_rows(pp, dpp, rs, rows, drows, f, df)
+            rows = _step_rows(prm, rs, rows, pushes_of(p4, fs[0]))
+            return (rows, drows), (rows[1][idx], drows[1][idx])
+
+        _, (ys, dys) = lax.scan(body, (rows0, drows0), (forces, dforces), length=n_steps)
+        return ys, dys
+
+    return run
+
+
+def _probe_rollout(params, mesh, state0, forces, n_steps, idx, checked):
+    """The y displacement of vertex idx after each step under one fixed push at the centre
+    (normal up) of ``forces`` (n_steps,) newtons, or none (forces None); full mesh."""
+    if checked:
+        params = _checked(params)
+    ft = state0.displacement.dtype
+    leaves = (params.spring, params.damping, params.force_offset, params.dt)
+    p4 = jnp.stack([jnp.asarray(v, ft) for v in leaves])
+    pushed = forces is not None
+    forces = jnp.zeros((n_steps,), ft) if forces is None else jnp.asarray(forces, ft)
+    fn = _fixed_probe_fn(int(n_steps), int(idx), pushed)
+    rows0 = _to_rows(state0)
+    return fn(p4, _rest_rows(mesh, ft), rows0, jnp.broadcast_to(forces, (n_steps,)))
+
+
+def probe_curve(
+    test: SettlingTest,
+    params: WaterParams,
+    mesh: Mesh | None = None,
+    n_steps=None,
+    *,
+    checked: bool = True,
+):
     """The test's probe curve: depth of the vertex under the push over time, full mesh.
 
     Args:
@@ -165,6 +290,11 @@ def probe_curve(test: SettlingTest, params: WaterParams, mesh: Mesh | None = Non
         mesh: the grid (default ``test.mesh()``).
         n_steps: steps to run (static int; default ``test.n_steps(params.dt)``, which needs a
             concrete dt).
+        checked: False skips the traced range checks of ``params`` (for callers that have
+            checked the range in Python, like the fit, whose box is checked stable when the
+            target is read and whose bounded transform stays strictly inside it). A compiled
+            program without those checks has no error callbacks, so JAX's persistent cache
+            can keep it for the next process.
 
     Returns:
         (t, depth), each (n_steps + 1,): t = dt * [0, 1, ..., n_steps] seconds, depth in world
@@ -179,26 +309,21 @@ def probe_curve(test: SettlingTest, params: WaterParams, mesh: Mesh | None = Non
     if test.kind == "landing":
         state0 = rest_state
         if test.push == "fixed":
-            _, h = rollout(params, mesh, state0, _landing_pushes(force), n_steps, record=probe(idx))
-            ys = h[:, 0]
+            ys = _probe_rollout(params, mesh, state0, force, n_steps, idx, checked)
         else:
-            ys = _recast_rollout(params, mesh, state0, lambda i: force, n_steps, idx)
+            ys = _recast_rollout(params, mesh, state0, lambda i: force, n_steps, idx, checked)
     elif test.kind == "release":
         state0 = _resting_state(params, mesh, test.push, force)
-        _, h = rollout(params, mesh, state0, Pushes.none(), n_steps, record=probe(idx))
-        ys = h[:, 0]
+        ys = _probe_rollout(params, mesh, state0, None, n_steps, idx, checked)
     else:  # impact: impulse J = m * speed in the first step, F = J / dt for one step
         state0 = rest_state
         f0 = test.mass * test.speed / params.dt
         if test.push == "fixed":
-            forces = jnp.zeros((n_steps, 1), dtype=params.dt.dtype).at[0, 0].set(f0)
-            pts = jnp.zeros((n_steps, 1, 3))
-            nrm = jnp.zeros((n_steps, 1, 3)).at[:, :, 1].set(1.0)
-            _, h = rollout(params, mesh, state0, Pushes(pts, nrm, forces), record=probe(idx))
-            ys = h[:, 0]
+            forces = jnp.zeros((n_steps,), dtype=params.dt.dtype).at[0].set(f0)
+            ys = _probe_rollout(params, mesh, state0, forces, n_steps, idx, checked)
         else:
             ys = _recast_rollout(
-                params, mesh, state0, lambda i: jnp.where(i == 0, f0, 0.0), n_steps, idx
+                params, mesh, state0, lambda i: jnp.where(i == 0, f0, 0.0), n_steps, idx, checked
             )
     y0 = state0.displacement[idx, 1]
     depth = -jnp.concatenate([y0[None], ys])
@@ -207,12 +332,29 @@ def probe_curve(test: SettlingTest, params: WaterParams, mesh: Mesh | None = Non
 
 
 def probe_curve_np(test: SettlingTest, params: WaterParams) -> tuple[np.ndarray, np.ndarray]:
-    """`probe_curve` as float64 NumPy arrays cut to ``test.duration`` (for exact metrics)."""
-    t, y = _probe_jit(test, params, None, test.n_steps(float(np.asarray(params.dt))))
+    """`probe_curve` as float64 NumPy arrays cut to ``test.duration`` (for exact metrics).
+
+    ``params`` must be concrete: they are checked here, in Python, and the compiled rollout
+    carries no checks (so it can be kept in the persistent compile cache).
+    """
+    leaves = (params.spring, params.damping, params.force_offset, params.dt)
+    p4 = [float(np.asarray(v)) for v in leaves]
+    _check_params_concrete(*p4)
+    n_steps = test.n_steps(p4[3])
+    t, y = _probe_fn(test, n_steps)(jnp.asarray(p4, float_dtype()))
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
-    keep = t <= test.duration + 0.5 * float(np.asarray(params.dt))
+    keep = t <= test.duration + 0.5 * p4[3]
     return t[keep], y[keep]
 
 
-_probe_jit = jax.jit(probe_curve, static_argnums=(0, 3))
+@functools.lru_cache(maxsize=64)
+def _probe_fn(test: SettlingTest, n_steps: int):
+    """Jitted (and, with the start-up cache on, exported) unchecked probe curve of p4."""
+    from ._cache import cached_jit
+
+    def run(p4):
+        params = _params_from(p4[0], p4[1], p4[2], p4[3])
+        return probe_curve(test, params, None, n_steps, checked=False)
+
+    return cached_jit("fit.probe_curve", (test, n_steps), run)
