@@ -27,7 +27,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 from jaxtyping import Array, Bool, Float, Int
 
 from ._mesh import Mesh, float_dtype
@@ -57,7 +56,6 @@ KINDS = {"sphere": SPHERE, "capsule": CAPSULE, "box": BOX}
 # Contact spheres per shape (a capsule's 5 spheres along a segment of half-length L leave a
 # dip of at most r - sqrt(r^2 - (L/4)^2) between them; a box's 8 sit in its corners).
 _N_SPHERES = {SPHERE: 1, CAPSULE: 5, BOX: 8}
-_UNROLL_SWEEPS = False  # True unrolls the impulse sweeps (measured no faster on XLA CPU)
 PURPLE = (0.45, 0.20, 0.75)  # the paper's player
 PINK = (0.95, 0.45, 0.70)  # the paper's pushed bodies
 
@@ -673,6 +671,23 @@ def _k_eff(inv_m, inv_i, r, n):
     return inv_m + jnp.sum(rn * matvec(inv_i, rn), -1)
 
 
+def _dot3(x, y):
+    """Dot product over the leading (component) axis of (3, ...) arrays, elementwise."""
+    return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
+
+
+def _cross3(x, y):
+    """Cross product over the leading (component) axis of (3, ...) arrays."""
+    return jnp.stack(
+        [x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]]
+    )
+
+
+def _mat3(m, x):
+    """(3, 3, C) matrices times (3, C) vectors, written out (no small dots, no reductions)."""
+    return m[:, 0] * x[0] + m[:, 1] * x[1] + m[:, 2] * x[2]
+
+
 def solve_velocities(v, w, inv_m, inv_i, contacts: dict, iterations: int):
     """Impulses on a flat list of C contacts: restitution and Coulomb friction.
 
@@ -683,12 +698,18 @@ def solve_velocities(v, w, inv_m, inv_i, contacts: dict, iterations: int):
     A body index of N (one past the last) is the static world (the water or the floor):
     it has no mass and moves with the given surface velocity.
 
+    Written for XLA CPU, where every unfused op costs about a third of a microsecond: the
+    static body indices become constant one-hot matrices, so gathering body velocities to
+    contacts and summing impulses back onto bodies are multiply-reduce ops that fuse with
+    their neighbours (scatters never fuse); vectors are component-major (3, C) so those
+    reductions run over the minor axis; the sweeps are unrolled (no loop).
+
     Args:
         v, w: (N, 3) linear and angular velocities; inv_m: (N,); inv_i: (N, 3, 3) world frame.
-        contacts: a, b (C,) body indices (b = N for the world); ra, rb (C, 3) lever arms;
-            n (C, 3) unit normal pointing from b to a; vs (C, 3) velocity of the world point
-            (zero for body pairs); target (C,) wanted separating normal velocity; on (C,)
-            bool; mu (C,) friction coefficient.
+        contacts: a, b (C,) body indices, static (NumPy; b = N for the world); ra, rb (C, 3)
+            lever arms; n (C, 3) unit normal pointing from b to a; vs (C, 3) velocity of the
+            world point (zero for body pairs); target (C,) wanted separating normal
+            velocity; on (C,) bool; mu (C,) friction coefficient.
         iterations: Jacobi sweeps (static).
 
     Returns:
@@ -696,54 +717,68 @@ def solve_velocities(v, w, inv_m, inv_i, contacts: dict, iterations: int):
     """
     n_b = v.shape[0]
     ft = v.dtype
-    a, b = contacts["a"], contacts["b"]
-    ra, rb, n = contacts["ra"], contacts["rb"], contacts["n"]
+    a, b = np.asarray(contacts["a"]), np.asarray(contacts["b"])
+    bodies_idx = np.arange(n_b)[:, None]
+    # One-hot (N, C); the world (index N) has no row, so it gathers zero and receives nothing.
+    oa_np = (a[None, :] == bodies_idx).astype(np.float32)
+    ob_np = (b[None, :] == bodies_idx).astype(np.float32)
+    oa, ob = jnp.asarray(oa_np, ft), jnp.asarray(ob_np, ft)
+    oab = jnp.asarray(oa_np - ob_np, ft)
+    ga, gb = jnp.asarray(oa_np.T, ft), jnp.asarray(ob_np.T, ft)  # (C, N) for gathers
+
+    def gather(m, x):  # (C, N) one-hot, (k, N) -> (k, C)
+        return jnp.sum(m[None] * x[:, None, :], -1)
+
+    ra, rb, n = contacts["ra"].T, contacts["rb"].T, contacts["n"].T  # (3, C)
+    vs = contacts["vs"].T
     on = contacts["on"]
-    # The world is an extra row with zero inverse mass and zero velocity.
-    im = jnp.concatenate([inv_m, jnp.zeros((1,), ft)])
-    ii = jnp.concatenate([inv_i, jnp.zeros((1, 3, 3), ft)])
+    im_a = gather(ga, inv_m[None])[0]
+    im_b = gather(gb, inv_m[None])[0]
+    ii_flat = inv_i.reshape(n_b, 9).T  # (9, N)
+    ii_a = gather(ga, ii_flat).reshape(3, 3, -1)
+    ii_b = gather(gb, ii_flat).reshape(3, 3, -1)
+    ii_t = inv_i.reshape(n_b, 9).T.reshape(3, 3, n_b)
+
+    def k_eff(d):
+        rna, rnb = _cross3(ra, d), _cross3(rb, d)
+        return im_a + _dot3(rna, _mat3(ii_a, rna)) + im_b + _dot3(rnb, _mat3(ii_b, rnb))
+
     # Contacts that are off (or touch only frozen bodies) get a dummy 1 to avoid 0 / 0.
-    kn = _k_eff(im[a], ii[a], ra, n) + _k_eff(im[b], ii[b], rb, n)
+    kn = k_eff(n)
     on = on & (kn > 1e-12)
     onf = on.astype(ft)
     kn = jnp.where(on, kn, 1.0)
-    count = jnp.zeros((n_b + 1,), ft).at[a].add(onf).at[b].add(onf)
-    busy = jnp.where(b == n_b, count[a], jnp.maximum(count[a], count[b]))
+    count = jnp.sum((oa + ob) * onf[None], -1)  # (N,) active contacts per body
+    ca, cb = gather(ga, count[None])[0], gather(gb, count[None])[0]
+    busy = jnp.where(jnp.asarray(b == n_b), ca, jnp.maximum(ca, cb))
     split = onf / jnp.maximum(busy, 1.0)
-    zero = jnp.zeros((1, 3), ft)
-
-    def vel(vv, ww):
-        vv = jnp.concatenate([vv, zero])
-        ww = jnp.concatenate([ww, zero])
-        return (vv[a] + jnp.cross(ww[a], ra)) - (vv[b] + jnp.cross(ww[b], rb)) - contacts["vs"]
+    target, mu = contacts["target"], contacts["mu"]
 
     def sweep(_, carry):
         vv, ww, lam, lam_t = carry
-        vrel = vel(vv, ww)
-        vn = jnp.sum(vrel * n, -1)
-        new = jnp.maximum(lam + split * (contacts["target"] - vn) / kn, 0.0) * onf
-        vt = vrel - vn[:, None] * n
-        vt_len = safe_norm(vt)[..., 0]
-        tdir = vt / jnp.maximum(vt_len, 1e-9)[:, None]
-        kt = _k_eff(im[a], ii[a], ra, tdir) + _k_eff(im[b], ii[b], rb, tdir)
-        kt = jnp.where(on, jnp.maximum(kt, 1e-12), 1.0)
-        jt = lam_t - (split * vt_len / kt)[:, None] * tdir
-        jt_len = safe_norm(jt)[..., 0]
-        cap = contacts["mu"] * new
-        jt = jt * (jnp.minimum(1.0, cap / jnp.maximum(jt_len, 1e-12)) * onf)[:, None]
-        j = (new - lam)[:, None] * n + (jt - lam_t)
-        dv = jnp.zeros((n_b + 1, 3), ft).at[a].add(j).at[b].add(-j)
-        dl = jnp.zeros((n_b + 1, 3), ft).at[a].add(jnp.cross(ra, j)).at[b].add(-jnp.cross(rb, j))
-        vv = vv + im[:n_b, None] * dv[:n_b]
-        ww = ww + matvec(ii[:n_b], dl[:n_b])
-        return vv, ww, new, jt
+        vb2 = jnp.concatenate([vv, ww])
+        vba, vbb = gather(ga, vb2), gather(gb, vb2)
+        vrel = (vba[:3] + _cross3(vba[3:], ra)) - (vbb[:3] + _cross3(vbb[3:], rb)) - vs
+        vn = _dot3(vrel, n)
+        new = jnp.maximum(lam + split * (target - vn) / kn, 0.0) * onf
+        vt = vrel - vn[None] * n
+        vt_len = jnp.sqrt(jnp.maximum(_dot3(vt, vt), 1e-24))
+        tdir = vt / jnp.maximum(vt_len, 1e-9)[None]
+        kt = jnp.where(on, jnp.maximum(k_eff(tdir), 1e-12), 1.0)
+        jt = lam_t - (split * vt_len / kt)[None] * tdir
+        jt_len = jnp.sqrt(jnp.maximum(_dot3(jt, jt), 1e-24))
+        cap = mu * new
+        jt = jt * (jnp.minimum(1.0, cap / jnp.maximum(jt_len, 1e-12)) * onf)[None]
+        j = (new - lam)[None] * n + (jt - lam_t)
+        # Impulses onto bodies: + j at a, - j at b (one-hot sums over the contacts).
+        dv = jnp.sum(oab[None] * j[:, None, :], -1)
+        dl = jnp.sum(
+            oa[None] * _cross3(ra, j)[:, None, :] - ob[None] * _cross3(rb, j)[:, None, :], -1
+        )
+        return vv + inv_m[None] * dv, ww + _mat3(ii_t, dl), new, jt
 
-    lam0 = jnp.zeros(a.shape, ft)
-    carry = (v, w, lam0, jnp.zeros(ra.shape, ft))
-    if _UNROLL_SWEEPS:
-        for i in range(iterations):
-            carry = sweep(i, carry)
-    else:
-        carry = lax.fori_loop(0, iterations, sweep, carry)
-    v, w, lam, _ = carry
-    return v, w, lam
+    carry = (v.T, w.T, jnp.zeros(a.shape, ft), jnp.zeros((3,) + a.shape, ft))  # (3, N) ...
+    for i in range(iterations):  # unrolled: measured ~2x faster than a fori_loop here
+        carry = sweep(i, carry)
+    vv, ww, lam, _ = carry
+    return vv.T, ww.T, lam

@@ -471,12 +471,13 @@ def _pair_arrays(scene: Scene):
     if not scene.pairs:
         return None
     a = np.array(scene.pairs, dtype=np.int32)
-    return jnp.asarray(a[:, 0]), jnp.asarray(a[:, 1])
+    return a[:, 0], a[:, 1]
 
 
 def _slot_arrays(bd: Bodies):
+    """Static (NumPy) body index and slot of every contact sphere, (M,) each."""
     sl = np.array(bd.sphere_slots, dtype=np.int32).reshape(-1, 2)
-    return jnp.asarray(sl[:, 0]), jnp.asarray(sl[:, 1])
+    return sl[:, 0], sl[:, 1]
 
 
 def _substep(scene: Scene, pos_rows, vel_rows, ts, h, bs, ext, sinking):
@@ -552,7 +553,7 @@ def _substep(scene: Scene, pos_rows, vel_rows, ts, h, bs, ext, sinking):
     m = bi.shape[0]
     con = {
         "a": bi,
-        "b": jnp.full((m,), n_b, jnp.int32),
+        "b": np.full((m,), n_b, np.int32),
         "ra": lever,
         "rb": jnp.zeros((m, 3), ft),
         "n": n_c,
@@ -588,7 +589,8 @@ def _substep(scene: Scene, pos_rows, vel_rows, ts, h, bs, ext, sinking):
             "on": pon,
             "mu": 0.5 * (bd.friction[ia] + bd.friction[ib]),
         }
-        con = {k: jnp.concatenate([con[k], extra[k]], 0) for k in con}
+        cat = {"a": np.concatenate, "b": np.concatenate}  # static indices stay NumPy
+        con = {k: cat.get(k, jnp.concatenate)([con[k], extra[k]], 0) for k in con}
     v, w, lam = _b.solve_velocities(v, w, inv_m, inv_i, con, scene.iterations)
     lam = lam[:m]
     if scene.player >= 0:
