@@ -505,67 +505,60 @@ def surface_query(mesh: Mesh, pos_rows, vel_rows, waves: Waves, t, x, z, iterati
     }
 
 
-def closest_point_triangle(p, a, b, c):
-    """Closest point to p on triangles (a, b, c), all (..., 3) (Ericson, Real-Time Collision
-    Detection 5.1.5, branch-free). Returns (point (..., 3), barycentrics (..., 3))."""
+def _closest_point_soa(p, a, b, c):
+    """`closest_point_triangle` on component tuples: p, a, b, c are (x, y, z) tuples of
+    broadcastable arrays. Returns (point, barycentrics) as 3-tuples. The divisions are done
+    as one op (each separate division would be its own kernel on XLA CPU)."""
+
+    def sub(x, y):
+        return tuple(xi - yi for xi, yi in zip(x, y, strict=True))
 
     def dot(x, y):
-        return jnp.sum(x * y, -1)
+        return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
 
-    ab, ac, ap = b - a, c - a, p - a
+    ab, ac, ap = sub(b, a), sub(c, a), sub(p, a)
     d1, d2 = dot(ab, ap), dot(ac, ap)
-    bp = p - b
+    bp = sub(p, b)
     d3, d4 = dot(ab, bp), dot(ac, bp)
-    cp = p - c
+    cp = sub(p, c)
     d5, d6 = dot(ab, cp), dot(ac, cp)
     va = d3 * d6 - d5 * d4
     vb = d5 * d2 - d1 * d6
     vc = d1 * d4 - d3 * d2
-    one, zero = jnp.ones_like(d1), jnp.zeros_like(d1)
-
-    def safe(x, y):
-        return x / jnp.where(jnp.abs(y) > 1e-20, y, 1.0)
-
-    # Interior (the default), then edges, then vertices override where they apply.
     den = va + vb + vc
-    v_in, w_in = safe(vb, den), safe(vc, den)
-    bary = jnp.stack([one - v_in - w_in, v_in, w_in], -1)
-    t_bc = safe(d4 - d3, (d4 - d3) + (d5 - d6))
-    bary = jnp.where(
-        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0))[..., None],
-        jnp.stack([zero, one - t_bc, t_bc], -1),
-        bary,
-    )
-    t_ac = safe(d2, d2 - d6)
-    bary = jnp.where(
-        ((vb <= 0) & (d2 >= 0) & (d6 <= 0))[..., None],
-        jnp.stack([one - t_ac, zero, t_ac], -1),
-        bary,
-    )
-    t_ab = safe(d1, d1 - d3)
-    bary = jnp.where(
-        ((vc <= 0) & (d1 >= 0) & (d3 <= 0))[..., None],
-        jnp.stack([one - t_ab, t_ab, zero], -1),
-        bary,
-    )
-    bary = jnp.where(((d6 >= 0) & (d5 <= d6))[..., None], jnp.stack([zero, zero, one], -1), bary)
-    bary = jnp.where(((d3 >= 0) & (d4 <= d3))[..., None], jnp.stack([zero, one, zero], -1), bary)
-    bary = jnp.where(((d1 <= 0) & (d2 <= 0))[..., None], jnp.stack([one, zero, zero], -1), bary)
-    point = bary[..., :1] * a + bary[..., 1:2] * b + bary[..., 2:] * c
+    num = jnp.stack([vb, vc, d4 - d3, d2, d1])
+    dd = jnp.stack([den, den, (d4 - d3) + (d5 - d6), d2 - d6, d1 - d3])
+    qt = num / jnp.where(jnp.abs(dd) > 1e-20, dd, 1.0)
+    v_in, w_in, t_bc, t_ac, t_ab = qt[0], qt[1], qt[2], qt[3], qt[4]
+    one, zero = jnp.ones_like(d1), jnp.zeros_like(d1)
+    # Interior (the default), then edges, then vertices override where they apply.
+    regions = [
+        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), (zero, one - t_bc, t_bc)),
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), (one - t_ac, zero, t_ac)),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), (one - t_ab, t_ab, zero)),
+        ((d6 >= 0) & (d5 <= d6), (zero, zero, one)),
+        ((d3 >= 0) & (d4 <= d3), (zero, one, zero)),
+        ((d1 <= 0) & (d2 <= 0), (one, zero, zero)),
+    ]
+    bary = [one - v_in - w_in, v_in, w_in]
+    for cond, vals in regions:
+        bary = [jnp.where(cond, vk, bk) for vk, bk in zip(vals, bary, strict=True)]
+    point = tuple(bary[0] * a[k] + bary[1] * b[k] + bary[2] * c[k] for k in range(3))
+    return point, tuple(bary)
+
+
+def closest_point_triangle(p, a, b, c):
+    """Closest point to p on triangles (a, b, c), all (..., 3) (Ericson, Real-Time Collision
+    Detection 5.1.5, branch-free). Returns (point (..., 3), barycentrics (..., 3))."""
+
+    def comps(x):
+        return tuple(x[..., k] for k in range(3))
+
+    point, bary = _closest_point_soa(comps(p), comps(a), comps(b), comps(c))
+    shape = jnp.broadcast_shapes(p.shape, a.shape, b.shape, c.shape)
+    point = jnp.stack([jnp.broadcast_to(x, shape[:-1]) for x in point], -1)
+    bary = jnp.stack([jnp.broadcast_to(x, shape[:-1]) for x in bary], -1)
     return point, bary
-
-
-def _block_triangles(nz: int):
-    """Local corner indices (18, 3) of the 18 triangles of a 4 x 4 vertex block (3 x 3 cells),
-    with the split and winding of `grid_mesh`; block vertex (i, j) is i * 4 + j."""
-    tris = []
-    for i in range(3):
-        for j in range(3):
-            a, b, c = i * 4 + j, (i + 1) * 4 + j, i * 4 + j + 1
-            d = b + 1
-            tris += [(a, c, b), (b, c, d)]
-    del nz
-    return np.array(tris, dtype=np.int32)
 
 
 def sphere_mesh_contact(mesh, pos_rows, vel_rows, waves, t, c, r):
@@ -581,8 +574,15 @@ def sphere_mesh_contact(mesh, pos_rows, vel_rows, waves, t, c, r):
     (closest surface point), velocity (M, 3) of that surface point, mesh_point and
     mesh_normal (the same point and the triangle normal without waves: where Eq. 1 pushes)
     and inside (M,) (the centre is over the pool).
+
+    Component-major inside (each coordinate a (M, 18) array over the candidate triangles):
+    the triangles' corners are static slices of the gathered 4 x 4 block, and the best
+    triangle's values are picked with one one-hot sum over the minor axis, which XLA CPU
+    fuses (a take_along_axis per value was a kernel launch each).
     """
     nx, nz = mesh.shape
+    ft = c.dtype
+    m = c.shape[0]
     s1 = surface_query(mesh, pos_rows, vel_rows, waves, t, c[:, 0], c[:, 2], iterations=1)
     d1 = (c[:, 1] - s1["height"]) * s1["normal"][:, 1]
     foot = c - d1[:, None] * s1["normal"]
@@ -594,8 +594,9 @@ def sphere_mesh_contact(mesh, pos_rows, vel_rows, waves, t, c, r):
     bz = jnp.clip(cz - 1, 0, nz - 4)
     off = np.arange(4, dtype=np.int32)
     vid = (bx[:, None, None] + off[None, :, None]) * nz + (bz[:, None, None] + off[None, None, :])
-    vid = vid.reshape(-1, 16)
+    # Block vertex (i, j) sits at x offset i, z offset j: (M, 4, 4) per quantity.
     px, py, pz = (a[vid] for a in pos_rows)
+    vx, vy, vz = (a[vid] for a in vel_rows)
     hw = wave_height(waves, px, pz, t)
     dhdt = jnp.sum(
         waves.amplitude
@@ -605,45 +606,59 @@ def sphere_mesh_contact(mesh, pos_rows, vel_rows, waves, t, c, r):
         ),
         axis=-1,
     )
-    verts = jnp.stack([px, py + hw, pz], -1)  # (M, 16, 3) with waves
-    vels = jnp.stack([vel_rows[0][vid], vel_rows[1][vid] + dhdt, vel_rows[2][vid]], -1)
-    tri = _block_triangles(nz)  # (18, 3)
-    ta, tb, tc = verts[:, tri[:, 0]], verts[:, tri[:, 1]], verts[:, tri[:, 2]]
-    cp, bary = closest_point_triangle(c[:, None], ta, tb, tc)  # (M, 18, 3)
-    d2 = jnp.sum((c[:, None] - cp) ** 2, -1)
+    # Per vertex: position with waves (3), velocity with dh/dt (3), wave height (1).
+    feat = jnp.stack([px, py + hw, pz, vx, vy + dhdt, vz, hw], -1)
+    # The 18 triangles of the 3 x 3 cells, in `grid_mesh`'s order (cell (i, j), then lower
+    # (a, c, b) and upper (b, c, d) with a = (i, j), b = (i + 1, j), c = (i, j + 1)).
+    ca_, cb_ = feat[:, :3, :3], feat[:, 1:, :3]
+    cc_, cd_ = feat[:, :3, 1:], feat[:, 1:, 1:]
+    corners = jnp.stack(
+        [jnp.stack([ca_, cb_], 3), jnp.stack([cc_, cc_], 3), jnp.stack([cb_, cd_], 3)]
+    ).reshape(3, m, 18, 7)
+    ta, tb, tc = (tuple(corners[k, ..., i] for i in range(7)) for k in range(3))
+    cc = tuple(c[:, k : k + 1] for k in range(3))  # (M, 1) each
+    cp, bary = _closest_point_soa(cc, ta[:3], tb[:3], tc[:3])  # (M, 18) each
+    diff_all = tuple(cc[k] - cp[k] for k in range(3))
+    d2 = diff_all[0] ** 2 + diff_all[1] ** 2 + diff_all[2] ** 2
     best = jnp.argmin(d2, axis=1)
-    pick = lambda a: jnp.take_along_axis(a, best[:, None, None], 1)[:, 0]
-    cp_b, bary_b = pick(cp), pick(bary)
-    ia, ib, ic = (jnp.asarray(tri[:, k])[best] for k in range(3))
-    fa, fb, fc = (jnp.take_along_axis(verts, i[:, None, None], 1)[:, 0] for i in (ia, ib, ic))
-    fn = jnp.cross(fb - fa, fc - fa)
-    fn = jnp.where(fn[:, 1:2] < 0, -fn, fn)
-    fn = fn / safe_norm(fn)
-    diff = c - cp_b
-    dist = jnp.sqrt(jnp.maximum(jnp.sum(diff * diff, -1), 1e-18))
-    below = c[:, 1] < s1["height"]
+    onehot = (jnp.arange(18, dtype=best.dtype)[None] == best[:, None]).astype(ft)
+    # Face normal of every candidate (picked below), flipped up, unit.
+    e1 = tuple(tb[k] - ta[k] for k in range(3))
+    e2 = tuple(tc[k] - ta[k] for k in range(3))
+    fn = [
+        e1[1] * e2[2] - e1[2] * e2[1],
+        e1[2] * e2[0] - e1[0] * e2[2],
+        e1[0] * e2[1] - e1[1] * e2[0],
+    ]
+    flip = fn[1] < 0
+    fn = [jnp.where(flip, -x, x) for x in fn]
+    fn_len = jnp.sqrt(jnp.maximum(fn[0] ** 2 + fn[1] ** 2 + fn[2] ** 2, 1e-24))
     # A sphere in a bowl touches a ring of triangles: average their directions, weighted by
     # their overlap, so the contact normal is the bowl's (not one side's: that would jitter).
     dk = jnp.sqrt(jnp.maximum(d2, 1e-18))
-    wk = jnp.maximum(r[:, None] - dk, 0.0)
-    dirs = (c[:, None] - cp) / dk[..., None]
-    avg = jnp.sum(wk[..., None] * dirs, 1)
+    wk = jnp.maximum(r[:, None] - dk, 0.0) / dk
+    # Surface velocity and wave height at each candidate's closest point (barycentric).
+    cvel = [bary[0] * ta[k] + bary[1] * tb[k] + bary[2] * tc[k] for k in range(3, 7)]
+    picked = jnp.sum(
+        jnp.stack(
+            [onehot * x for x in (*cp, *(f / fn_len for f in fn), *cvel)]
+            + [wk * x for x in diff_all]
+        ),
+        -1,
+    )  # (13, M): point (3), face normal (3), velocity (3), wave height (1), bowl sum (3)
+    cp_b = picked[0:3].T
+    fnb = picked[3:6].T
+    vel = picked[6:9].T
+    w_at = picked[9]
+    avg = picked[10:13].T
+    diff = c - cp_b
+    dist = jnp.sqrt(jnp.maximum(jnp.sum(diff * diff, -1), 1e-18))
+    below = c[:, 1] < s1["height"]
     avg_len = safe_norm(avg)
     single = diff / dist[:, None]
     normal = jnp.where(avg_len > 1e-9, avg / jnp.maximum(avg_len, 1e-12), single)
-    normal = jnp.where((below | (dist < 1e-6))[:, None], fn, normal)
+    normal = jnp.where((below | (dist < 1e-6))[:, None], fnb, normal)
     pen = jnp.where(below, r + dist, r - dist)
-    vel = jnp.sum(
-        bary_b[..., None]
-        * jnp.stack(
-            [jnp.take_along_axis(vels, i[:, None, None], 1)[:, 0] for i in (ia, ib, ic)], 1
-        ),
-        1,
-    )
-    w_at = jnp.sum(
-        bary_b * jnp.stack([jnp.take_along_axis(hw, i[:, None], 1)[:, 0] for i in (ia, ib, ic)], 1),
-        1,
-    )
     mesh_point = cp_b - jnp.stack([jnp.zeros_like(w_at), w_at, jnp.zeros_like(w_at)], -1)
     return {
         "pen": pen,
