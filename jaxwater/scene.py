@@ -224,6 +224,10 @@ class Scene(eqx.Module):
         push_mode: "paper" or "contact" (static). player: index of the player or -1 (static).
         bounds: (x_min, x_max, z_min, z_max) of the pool (static). floor_y: the pool floor.
         substeps, iterations: rigid-body substeps per water step and impulse iterations.
+            The default 2 substeps is needed: with 1 (about 2x faster) a resting body drifts
+            6 mm sideways, the player at speed 10 overlaps the body it pushes by 0.17 and
+            the spring-40/spring-20 sag ratio moves from 0.50 to 0.57 (tests/test_bodies.py,
+            tests/test_experiments.py).
         sink, buoyancy: the paper's future-work rules (static switches).
     """
 
@@ -480,6 +484,11 @@ def _slot_arrays(bd: Bodies):
     return sl[:, 0], sl[:, 1]
 
 
+def _membership(idx, n: int) -> np.ndarray:
+    """Static (n, len(idx)) bool: entry k belongs to body i (idx[k] == i)."""
+    return np.asarray(idx)[None, :] == np.arange(n)[:, None]
+
+
 def _substep(scene: Scene, pos_rows, vel_rows, ts, h, bs, ext, sinking):
     """One rigid-body substep of h seconds against this step's collider.
 
@@ -518,8 +527,12 @@ def _substep(scene: Scene, pos_rows, vel_rows, ts, h, bs, ext, sinking):
     on = (water_solid | use_f) & (pen_c > 0)
     water_on = on & water_solid
 
+    # Static membership (N, M) of contact spheres in bodies: per-body reductions are
+    # masked reductions (fused) instead of scatters (one kernel each on XLA CPU).
+    own = _membership(bi, n_b)
+
     def per_body_any(mask):
-        return jnp.zeros((n_b,), ft).at[bi].max(mask.astype(ft)) > 0
+        return jnp.any(own & mask[None], -1)
 
     vsub = jnp.zeros_like(r)
     wet = per_body_any(water_on).astype(ft)
@@ -610,13 +623,15 @@ def _substep(scene: Scene, pos_rows, vel_rows, ts, h, bs, ext, sinking):
     # Position-only correction of the deepest contact of each body (no velocity is added,
     # so a resting body neither jitters nor sinks).
     depth = jnp.where(on, jnp.maximum(pen_c - _SLOP, 0.0), 0.0)
-    dmax = jnp.zeros((n_b,), ft).at[bi].max(depth)
+    dmax = jnp.max(jnp.where(own, depth[None], 0.0), -1)
     is_max = (depth >= dmax[bi]) & (depth > 0)
-    wsum = jnp.zeros((n_b,), ft).at[bi].add(is_max.astype(ft))
-    nsum = jnp.zeros_like(x).at[bi].add(jnp.where(is_max[:, None], n_c, 0.0))
+    wsum = jnp.sum(jnp.where(own & is_max[None], 1.0, 0.0), -1)
+    nsel = jnp.where(is_max[:, None], n_c, 0.0)
+    nsum = jnp.sum(jnp.where(own[None], nsel.T[:, None, :], 0.0), -1).T
     x = x + _BETA * dmax[:, None] * nsum / jnp.maximum(wsum, 1.0)[:, None]
     if pa is not None:
-        cnt = jnp.zeros((n_b,), ft).at[ia].add(pon.astype(ft)).at[ib].add(pon.astype(ft))
+        pmask = _membership(ia, n_b) | _membership(ib, n_b)
+        cnt = jnp.sum(jnp.where(pmask & pon[None], 1.0, 0.0), -1)
         split = 1.0 / jnp.maximum(jnp.maximum(cnt[ia], cnt[ib]), 1.0)
         corr = jnp.where(pon, jnp.maximum(ppen - _SLOP, 0.0), 0.0) * split * _BETA
         tot = jnp.maximum(inv_m[ia] + inv_m[ib], 1e-12)
@@ -723,7 +738,19 @@ def _step(scene: Scene, rest, carry, ctrl):
         centre = jnp.asarray(np.array([s[1] == 0.0 for s in slots]))
         px = x[bi, 0] + off
         pz = x[bi, 2]
-        sq = _b.surface_query(scene.mesh, pos_rows, vel_rows, scene.waves, t + dt, px, pz)
+        # One query for the push rays and the click (the click uses only the mesh part,
+        # which does not depend on the time).
+        qa = _b.surface_query(
+            scene.mesh,
+            pos_rows,
+            vel_rows,
+            scene.waves,
+            t + dt,
+            jnp.concatenate([px, cpoint[None, 0]]),
+            jnp.concatenate([pz, cpoint[None, 2]]),
+        )
+        sq = {k: a[:-1] for k, a in qa.items()}
+        cq = {k: a[-1:] for k, a in qa.items()}
         pts = jnp.stack([px, sq["mesh_height"], pz], axis=-1)
         nrm = sq["mesh_normal"]
         pusher = touched[bi]
@@ -733,14 +760,15 @@ def _step(scene: Scene, rest, carry, ctrl):
         ok = act[bi] & pusher & sq["inside"] & above & ~sinking[bi]
         # |m (n . v_rel)| of the new contact (its most negative approach speed), once.
         sb, _ = _slot_arrays(bd)
-        appr_b = jnp.zeros((bd.n,), ft).at[sb].min(approach)
+        appr_b = jnp.min(jnp.where(_membership(sb, bd.n), approach[None], 0.0), -1)
         impact = jnp.where(centre & new_contact[bi], jnp.abs(bd.mass[bi] * appr_b[bi]), 0.0)
         force = bd.mass[bi] * scene.gravity + impact
     force = jnp.where(ok, force, 0.0)
     # The click (MeshDeformerInput): the point re-cast on the water, pushed at offset 0.1.
-    cq = _b.surface_query(
-        scene.mesh, pos_rows, vel_rows, scene.waves, t, cpoint[None, 0], cpoint[None, 2]
-    )
+    if scene.buoyancy or scene.push_mode == "contact":
+        cq = _b.surface_query(
+            scene.mesh, pos_rows, vel_rows, scene.waves, t, cpoint[None, 0], cpoint[None, 2]
+        )
     cpt = jnp.stack([cpoint[None, 0], cq["mesh_height"], cpoint[None, 2]], axis=-1)
     cpt = cpt - (prm.force_offset - CLICK_OFFSET) * cq["mesh_normal"]
     cf = jnp.where(cq["inside"], water_click, 0.0)
