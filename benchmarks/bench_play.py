@@ -71,6 +71,7 @@ def summarise(d: dict) -> dict:
         steps=float(steps.mean()),
         bodies=d["bodies"]["active"],
         scale=d["render_scale"],
+        cpu_ms=float(d.get("cpu_ms_per_frame", float("nan"))),
     )
 
 
@@ -83,14 +84,15 @@ def main(seconds: float = SECONDS) -> None:
     print("\n### jaxwater play: frames per second under Xvfb (paper pool, physics + rendering)\n")
     print(
         "| window | --render-scale (at the end) | fps (median of 1 s windows) | min-max"
-        " | frame ms | physics ms | draw ms | steps/frame | bodies | vs 60 fps |"
+        " | frame ms | physics ms | draw ms | steps/frame | bodies | vs 60 fps"
+        " | CPU ms / frame, all threads |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---:|")
     for size, scale, s in rows:
         print(
             f"| {size} | {scale} ({s['scale']:.2f}) | {s['fps']:.0f} | {s['fps_min']}-{s['fps_max']}"
             f" | {s['frame_ms']:.1f} | {s['physics_ms']:.2f} | {s['draw_ms']:.1f}"
-            f" | {s['steps']:.2f} | {s['bodies']} | {s['fps'] / 60:.2f}x |"
+            f" | {s['steps']:.2f} | {s['bodies']} | {s['fps'] / 60:.2f}x | {s['cpu_ms']:.1f} |"
         )
     base = rows[1][2]["fps"]
     for size, scale, s in (rows[0], rows[2]):
@@ -102,7 +104,9 @@ def main(seconds: float = SECONDS) -> None:
         "\nframe ms: one loop turn (physics + draw + HUD + swap and events); physics ms: the"
         " compiled multi-step advance plus copying the state out; draw ms: the renderer's"
         f" passes to the window (glFinish). Medians over the frames after"
-        f" {WARM:g} s of warm-up; fps counts whole 1 s windows."
+        f" {WARM:g} s of warm-up; fps counts whole 1 s windows. CPU ms / frame: the play"
+        " process's CPU time over its loop (every thread; not Xvfb's) per frame, which moves"
+        " less with the machine's load than the wall-clock figures."
     )
     print(
         f"Machine load (1-minute load average) {load0:.1f} before, {os.getloadavg()[0]:.1f}"

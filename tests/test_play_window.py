@@ -193,6 +193,8 @@ def test_window_keys_mouse_screenshot_and_escape(xvfb, tmp_path):
     home = np.subtract(final["player"]["position"], final["player"]["start"])
     assert np.linalg.norm(home[[0, 2]]) < 0.5, final["player"]
     assert final["frames"] > 10 and final["steps"] > 25
+    # the loop's CPU per frame (what bench_play reports): drawing a frame takes some
+    assert 1.0 < final["cpu_ms_per_frame"] < 5000.0, final["cpu_ms_per_frame"]
     # One compilation for the whole session: different step counts per frame and the live
     # spring/damping changes reused it (the counter runs only while JAX traces).
     assert len({n for n in final["recent_steps"] if n}) >= 2, final["recent_steps"]

@@ -277,6 +277,7 @@ def run_window(
     )
     held: set[str] = set()
     start = last = time.perf_counter()
+    cpu0 = time.process_time()  # all of this process's threads (llvmpipe's included)
     frame = 0
     last_hud = -1.0
     while not wnd.is_closing and not game.quit:
@@ -310,7 +311,10 @@ def run_window(
         view.controller.frame(time.perf_counter() - now)
         frame += 1
     elapsed = time.perf_counter() - start
-    dump = _write_state(game, {"wall_seconds": elapsed, "mean_fps": frame / max(elapsed, 1e-9)})
+    extra = {"wall_seconds": elapsed, "mean_fps": frame / max(elapsed, 1e-9)}
+    # CPU seconds per loop turn: the steadier figure on a shared machine (Xvfb's not included)
+    extra["cpu_ms_per_frame"] = 1e3 * (time.process_time() - cpu0) / max(frame, 1)
+    dump = _write_state(game, extra)
     hud.release()
     wnd.close()
     wnd.destroy()

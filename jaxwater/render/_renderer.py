@@ -6,7 +6,10 @@ Rendering module: takes arrays (water vertices, body dicts), never solver object
      is drawn once per camera into its own pair and blitted under the bodies each frame);
   3. water: the opaque colour and depth are copied (one blit) into textures, and the water
      is drawn over the opaque picture, sampling those copies (depth fade, foam, refraction)
-     and the ripple layer.
+     and the ripple layer. llvmpipe runs both sides of every shader branch, so the water
+     shader is compiled in #define variants and each triangle is drawn with the cheapest
+     one that gives its pixels exactly (no foam term far from every opaque surface, no
+     ripple read away from the rings: `_cull`).
 Per frame only the water vertices (one float texture), the body instances and the ripple
 instances are written, and `render` reads the frame back once. llvmpipe (Mesa's CPU
 rasteriser) sets up triangles on one thread, so the static geometry is kept low-poly.
