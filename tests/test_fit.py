@@ -492,3 +492,23 @@ def test_free_dt_model_masks_the_curve_to_the_duration():
         want["settling_time"] = metrics.settling_time(tn, yn, interpolate=True)
         for k, v in got.items():
             assert float(v) == pytest.approx(want[k], rel=2e-3), (p, k)
+
+
+def test_result_names_match_optimistix_and_fit_imports_stay_light():
+    import subprocess
+    import sys
+
+    import optimistix as optx
+
+    from jaxwater.fit._fit import _result_name
+
+    names = {int(i._value): n for n, i in optx.RESULTS._name_to_item.items()}
+    assert all(_result_name(code) == name for code, name in names.items())
+    assert names[0] == "successful"
+    # A fit whose programs come from the start-up cache needs neither at import.
+    code = (
+        "import sys, jaxwater.fit._fit, jaxwater.fit._closed_form; "
+        "print(sorted(m for m in ('optimistix', 'scipy.optimize') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

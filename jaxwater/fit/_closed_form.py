@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ._settling import SettlingTest
 
@@ -118,8 +117,8 @@ def closed_form_start(
 ) -> dict[str, float]:
     """Free parameters whose closed-form metrics best match ``wanted``, inside the box.
 
-    A bounded least-squares fit (scipy, milliseconds) of `closed_form_metrics` in log
-    parameters from a few interior points; the best is returned, kept 2 % of the log box
+    A bounded least-squares fit (`_bounded_lm`, milliseconds) of `closed_form_metrics` in
+    log parameters from a few interior points; the best is returned, kept 2 % of the log box
     away from its faces so that the bounded transform has a gradient there.
     """
     names = [k for k in ("spring", "damping", "force_offset", "dt") if k in free]
@@ -144,9 +143,58 @@ def closed_form_start(
             if flip and len(names) > 1:
                 f[1::2] = 1.0 - frac
             x0 = lo + f * (hi - lo)
-            sol = least_squares(resid, x0, bounds=(lo, hi), method="trf", x_scale=hi - lo)
-            if sol.cost < best_cost:
-                best, best_cost = sol.x, sol.cost
+            x, cost = _bounded_lm(resid, x0, lo, hi)
+            if cost < best_cost:
+                best, best_cost = x, cost
     margin = 0.02 * (hi - lo)
     x = np.clip(best, lo + margin, hi - margin)
     return {k: float(np.exp(v)) for k, v in zip(names, x)}
+
+
+def _bounded_lm(resid, x0, lo, hi, max_iter: int = 100) -> tuple[np.ndarray, float]:
+    """Projected Levenberg-Marquardt for a small bounded least-squares problem (NumPy).
+
+    Minimises 0.5 |resid(x)|^2 over lo <= x <= hi from x0, with a forward-difference
+    Jacobian (steps into the box) and Marquardt's diagonal scaling; steps are clipped to the
+    box. For the closed-form start (2-4 unknowns, each residual a few microseconds); it keeps
+    scipy.optimize (about a second to import) out of a fit's start-up.
+
+    Returns:
+        (x, cost) at the best point found.
+    """
+    x = np.clip(np.asarray(x0, float), lo, hi)
+    span = np.maximum(hi - lo, 1e-12)
+    r = resid(x)
+    cost = 0.5 * float(r @ r)
+    lam = 1e-3
+    for _ in range(max_iter):
+        h = 1e-7 * span
+        step = np.where(x + h <= hi, h, -h)
+        jac = np.empty((r.size, x.size))
+        for i in range(x.size):
+            xi = x.copy()
+            xi[i] += step[i]
+            jac[:, i] = (resid(xi) - r) / step[i]
+        a = jac.T @ jac
+        g = jac.T @ r
+        d = np.maximum(np.diag(a), 1e-12 * float(np.max(np.diag(a), initial=1.0)))
+        while True:
+            try:
+                dx = np.linalg.solve(a + lam * np.diag(d), -g)
+            except np.linalg.LinAlgError:
+                dx = np.zeros_like(x)
+            xn = np.clip(x + dx, lo, hi)
+            rn = resid(xn)
+            cn = 0.5 * float(rn @ rn)
+            if cn < cost:
+                break
+            lam *= 4.0
+            if lam > 1e12:
+                return x, cost
+        moved = float(np.max(np.abs(xn - x) / span))
+        gain = cost - cn
+        x, r, cost = xn, rn, cn
+        lam = max(lam / 3.0, 1e-12)
+        if moved < 1e-10 or gain <= 1e-14 * max(cost, 1e-300):
+            break
+    return x, cost

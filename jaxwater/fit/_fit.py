@@ -26,7 +26,6 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from .. import metrics as exact
 from .._io import write_json
@@ -39,7 +38,20 @@ from ._targets import PARAMS, Target, load_target
 
 __all__ = ["FitResult", "fit", "fit_batch", "save_result"]
 
-_RESULT_NAMES = {int(item._value): name for name, item in optx.RESULTS._name_to_item.items()}
+
+def _result_name(code) -> str:
+    """optimistix's name of a result code. Code 0 is "successful" (a test checks it against
+    optimistix): most fits end there, and a second process with its programs loaded from
+    the start-up cache then never imports optimistix (most of a second of start-up)."""
+    code = int(code)
+    if code == 0:
+        return "successful"
+    import optimistix as optx
+
+    names = {int(item._value): name for name, item in optx.RESULTS._name_to_item.items()}
+    return names.get(code, str(code))
+
+
 _BIG = 1e6  # loss for a non-finite metric (e.g. no period on an overdamped curve)
 
 
@@ -155,6 +167,8 @@ def fused_jacobian(fn):
 @functools.lru_cache(maxsize=32)
 def _solver(spec: _Spec, lm_steps: int, nm_steps: int):
     """The jitted, vmapped (over starts) fit of one spec: LM, then (metrics) NelderMead."""
+    import optimistix as optx  # here, not at import: see _result_name
+
     lm = optx.LevenbergMarquardt(rtol=1e-5, atol=1e-6)
     nm = optx.NelderMead(rtol=1e-6, atol=1e-6, rdelta=0.0, adelta=0.1)
 
@@ -485,11 +499,11 @@ def _finish(tg: Target, start: dict[str, float], o: dict[str, Any]) -> FitResult
         code = int(o["lm_result"])
     solver = {
         "lm_steps": int(o["lm_steps"]),
-        "lm_result": _RESULT_NAMES.get(int(o["lm_result"]), str(int(o["lm_result"]))),
+        "lm_result": _result_name(o["lm_result"]),
     }
     if tg.curve is None:
         solver["nm_steps"] = int(o["nm_steps"])
-        solver["nm_result"] = _RESULT_NAMES.get(int(o["nm_result"]), str(int(o["nm_result"])))
+        solver["nm_result"] = _result_name(o["nm_result"])
     return FitResult(
         target=tg,
         params=params,
@@ -498,7 +512,7 @@ def _finish(tg: Target, start: dict[str, float], o: dict[str, Any]) -> FitResult
         reached=reached,
         residual=residual,
         success=bool(success),
-        result=_RESULT_NAMES.get(code, str(code)),
+        result=_result_name(code),
         message=_message(tg, params, m, reached, residual, success),
         start=dict(start),
         curve=(t, y),
