@@ -8,6 +8,7 @@ at 50 Hz). Run: python benchmarks/bench_bodies.py  (or python benchmarks/run.py)
 from __future__ import annotations
 
 import os
+import re
 import time
 
 import jax
@@ -57,19 +58,55 @@ def scene_case(scene: S.Scene):
     return _timed(lambda: jax.block_until_ready(S.simulate(scene, controls, record=None)[0].t))
 
 
+_TRIVIAL = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
+
+
+def kernels_per_step(scene: S.Scene, n: int = 10) -> int:
+    """Kernel launches (thunks) per scene step in the compiled program: the non-trivial ops
+    of each while body times its trip count, summed below the step loop. On XLA CPU each
+    costs about a third of a microsecond however small it is, which is what bounds the
+    scene's speed (the arithmetic is tiny); unlike steps/s it does not depend on the load."""
+    controls = S.Controls.idle(n)
+    low = S._simulate.lower(scene, controls, scene.initial_state(), n, 1, None)
+    text = low.compile().compiled.as_text()
+    ops, trips, calls, cur = {}, {}, {}, None
+    for line in text.splitlines():
+        if line and not line.startswith(" ") and line.rstrip().endswith("{"):
+            cur = re.match(r"^(?:ENTRY )?%?([\w.\-]+)", line).group(1)
+            ops[cur], calls[cur] = 0, []
+            continue
+        m = re.match(r"^\s*(?:ROOT )?%[\w.\-]+ = .*? ([a-z][\w\-]*)\(", line)
+        if cur is None or not m:
+            continue
+        if m.group(1) == "while":
+            body = re.search(r"body=%?([\w.\-]+)", line).group(1)
+            trip = re.search(r'"known_trip_count":\{"n":"(\d+)"', line)
+            trips[body] = int(trip.group(1)) if trip else 1
+            calls[cur].append(body)
+        if m.group(1) not in _TRIVIAL:
+            ops[cur] += 1
+
+    def total(comp):  # one execution of comp, loops below it included
+        return ops[comp] + sum(trips[b] * total(b) for b in calls[comp])
+
+    step = next(b for b, t in trips.items() if t == n)  # the step loop's body
+    return total(step)
+
+
 def main() -> list[dict]:
     print(
         f"\n## Bodies and scene (jax {jax.__version__}, {jax.devices()[0].platform}, "
         f"{os.cpu_count()} cores, {N_STEPS} steps of 0.02 s, median of {REPEATS})\n"
     )
     print(
-        "| case | bodies | pushes/step | steps/s | x real time (50 Hz) | vs water only | compile s |"
+        "| case | bodies | pushes/step | steps/s | x real time (50 Hz) | vs water only "
+        "| compile s | kernels/step |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     rows = []
     base, comp = water_only(6)
     cases = [
-        ("water only (jaxwater.rollout)", 0, 6, base, comp),
+        ("water only (jaxwater.rollout)", 0, 6, base, comp, None),
     ]
     for name, scene in [
         ("paper pool, 3 bodies, paper mode", S.paper_pool(body="both")),
@@ -83,13 +120,24 @@ def main() -> list[dict]:
             else len(scene.bodies.sphere_slots)
         ) + 1
         sps, c = scene_case(scene)
-        cases.append((name, scene.n_bodies, k, sps, c))
-    for name, n, k, sps, c in cases:
+        cases.append((name, scene.n_bodies, k, sps, c, kernels_per_step(scene)))
+    for name, n, k, sps, c, kern in cases:
+        ks = "" if kern is None else str(kern)
         print(
-            f"| {name} | {n} | {k} | {sps:,.0f} | {sps * 0.02:,.0f}x | {sps / base:.2f} | {c:.1f} |",
+            f"| {name} | {n} | {k} | {sps:,.0f} | {sps * 0.02:,.0f}x | {sps / base:.2f} | {c:.1f} "
+            f"| {ks} |",
             flush=True,
         )
-        rows.append({"case": name, "bodies": n, "pushes": k, "steps_s": sps, "compile_s": c})
+        rows.append(
+            {
+                "case": name,
+                "bodies": n,
+                "pushes": k,
+                "steps_s": sps,
+                "compile_s": c,
+                "kernels": kern,
+            }
+        )
     return rows
 
 
