@@ -27,6 +27,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 from jaxtyping import Array, Bool, Float, Int
 
 from ._mesh import Mesh, float_dtype
@@ -56,6 +57,7 @@ KINDS = {"sphere": SPHERE, "capsule": CAPSULE, "box": BOX}
 # Contact spheres per shape (a capsule's 5 spheres along a segment of half-length L leave a
 # dip of at most r - sqrt(r^2 - (L/4)^2) between them; a box's 8 sit in its corners).
 _N_SPHERES = {SPHERE: 1, CAPSULE: 5, BOX: 8}
+_ONE_HOT_MAX = 512  # contacts x bodies up to which the solver uses one-hot sums
 PURPLE = (0.45, 0.20, 0.75)  # the paper's player
 PINK = (0.95, 0.45, 0.70)  # the paper's pushed bodies
 
@@ -717,7 +719,9 @@ def solve_velocities(v, w, inv_m, inv_i, contacts: dict, iterations: int):
     static body indices become constant one-hot matrices, so gathering body velocities to
     contacts and summing impulses back onto bodies are multiply-reduce ops that fuse with
     their neighbours (scatters never fuse); vectors are component-major (3, C) so those
-    reductions run over the minor axis; the sweeps are unrolled (no loop).
+    reductions run over the minor axis; the sweeps are unrolled (no loop). That work grows
+    as contacts x bodies, so above _ONE_HOT_MAX the gather/scatter loop is used instead
+    (measured: 18 contacts x 3 bodies ~2x faster one-hot, 200 x 16 ~3.6x slower).
 
     Args:
         v, w: (N, 3) linear and angular velocities; inv_m: (N,); inv_i: (N, 3, 3) world frame.
@@ -733,6 +737,8 @@ def solve_velocities(v, w, inv_m, inv_i, contacts: dict, iterations: int):
     n_b = v.shape[0]
     ft = v.dtype
     a, b = np.asarray(contacts["a"]), np.asarray(contacts["b"])
+    if a.size * n_b > _ONE_HOT_MAX:
+        return _solve_scatter(v, w, inv_m, inv_i, contacts, iterations)
     bodies_idx = np.arange(n_b)[:, None]
     # One-hot (N, C); the world (index N) has no row, so it gathers zero and receives nothing.
     oa_np = (a[None, :] == bodies_idx).astype(np.float32)
@@ -797,3 +803,57 @@ def solve_velocities(v, w, inv_m, inv_i, contacts: dict, iterations: int):
         carry = sweep(i, carry)
     vv, ww, lam, _ = carry
     return vv.T, ww.T, lam
+
+
+def _solve_scatter(v, w, inv_m, inv_i, contacts: dict, iterations: int):
+    """`solve_velocities` with gathers and scatters: faster than one-hot sums for many
+    contacts and bodies (the one-hot work grows as contacts x bodies)."""
+    n_b = v.shape[0]
+    ft = v.dtype
+    a, b = jnp.asarray(contacts["a"]), jnp.asarray(contacts["b"])
+    ra, rb, n = contacts["ra"], contacts["rb"], contacts["n"]
+    on = contacts["on"]
+    # The world is an extra row with zero inverse mass and zero velocity.
+    im = jnp.concatenate([inv_m, jnp.zeros((1,), ft)])
+    ii = jnp.concatenate([inv_i, jnp.zeros((1, 3, 3), ft)])
+    # Contacts that are off (or touch only frozen bodies) get a dummy 1 to avoid 0 / 0.
+    kn = _k_eff(im[a], ii[a], ra, n) + _k_eff(im[b], ii[b], rb, n)
+    on = on & (kn > 1e-12)
+    onf = on.astype(ft)
+    kn = jnp.where(on, kn, 1.0)
+    count = jnp.zeros((n_b + 1,), ft).at[a].add(onf).at[b].add(onf)
+    busy = jnp.where(b == n_b, count[a], jnp.maximum(count[a], count[b]))
+    split = onf / jnp.maximum(busy, 1.0)
+    zero = jnp.zeros((1, 3), ft)
+
+    def vel(vv, ww):
+        vv = jnp.concatenate([vv, zero])
+        ww = jnp.concatenate([ww, zero])
+        return (vv[a] + jnp.cross(ww[a], ra)) - (vv[b] + jnp.cross(ww[b], rb)) - contacts["vs"]
+
+    def sweep(_, carry):
+        vv, ww, lam, lam_t = carry
+        vrel = vel(vv, ww)
+        vn = jnp.sum(vrel * n, -1)
+        new = jnp.maximum(lam + split * (contacts["target"] - vn) / kn, 0.0) * onf
+        vt = vrel - vn[:, None] * n
+        vt_len = safe_norm(vt)[..., 0]
+        tdir = vt / jnp.maximum(vt_len, 1e-9)[:, None]
+        kt = _k_eff(im[a], ii[a], ra, tdir) + _k_eff(im[b], ii[b], rb, tdir)
+        kt = jnp.where(on, jnp.maximum(kt, 1e-12), 1.0)
+        jt = lam_t - (split * vt_len / kt)[:, None] * tdir
+        jt_len = safe_norm(jt)[..., 0]
+        cap = contacts["mu"] * new
+        jt = jt * (jnp.minimum(1.0, cap / jnp.maximum(jt_len, 1e-12)) * onf)[:, None]
+        j = (new - lam)[:, None] * n + (jt - lam_t)
+        dv = jnp.zeros((n_b + 1, 3), ft).at[a].add(j).at[b].add(-j)
+        dl = jnp.zeros((n_b + 1, 3), ft).at[a].add(jnp.cross(ra, j)).at[b].add(-jnp.cross(rb, j))
+        vv = vv + im[:n_b, None] * dv[:n_b]
+        ww = ww + matvec(ii[:n_b], dl[:n_b])
+        return vv, ww, new, jt
+
+    lam0 = jnp.zeros(a.shape, ft)
+    carry = (v, w, lam0, jnp.zeros(ra.shape, ft))
+    carry = lax.fori_loop(0, iterations, sweep, carry)
+    v, w, lam, _ = carry
+    return v, w, lam
