@@ -6,6 +6,8 @@ rendering and visualisation are separate subpackages that take arrays.
 
 from importlib.metadata import PackageNotFoundError, version
 
+# First: sets jaxwater's XLA CPU default before anything starts JAX's backend (see _xla).
+from . import _xla  # noqa: F401
 from ._mesh import Mesh as Mesh
 from ._mesh import face_normals as face_normals
 from ._mesh import flipped_triangles as flipped_triangles
