@@ -16,6 +16,7 @@ import pytest
 
 import jaxwater as jw
 from jaxwater import metrics, reference
+from jaxwater._water import _params_from
 from jaxwater.fit import (
     SettlingTest,
     closed_form_metrics,
@@ -422,15 +423,10 @@ def test_probe_curve_forward_sensitivities_are_exact(x64, kind, offset):
     n = 50
 
     def fast(p):
-        prm = jw.WaterParams.__new__(jw.WaterParams)
-        for k, v in zip(("spring", "damping", "force_offset", "dt"), p):
-            object.__setattr__(prm, k, v)
-        return probe_curve(test, prm, mesh, n, checked=False)[1]
+        return probe_curve(test, _params_from(*p), mesh, n, checked=False)[1]
 
     def plain(p):
-        prm = jw.WaterParams.__new__(jw.WaterParams)
-        for k, v in zip(("spring", "damping", "force_offset", "dt"), p):
-            object.__setattr__(prm, k, v)
+        prm = _params_from(*p)
         if kind == "release":
             st = _resting_state(prm, mesh, "fixed", test.force)
             pushes = jw.Pushes.none()

@@ -176,7 +176,9 @@ def _tangent_rows(p4, dp4, rest, rows, drows, f, df):
     dux, duy, duz, dvx, dvy, dvz = drows
     if f is not None:
         # d = p - q with q = (0, force_offset, 0); Eq. 1 adds d * sc to the velocity, with
-        # sc = F dt / ((1 + r^2) |d|), or -normal F dt where |d| is tiny.
+        # sc = F dt / ((1 + r^2) |d|), or -normal F dt where |d| is tiny. The primal term is
+        # written out beside its tangent rather than taken from `_push_velocity`: that way
+        # XLA shares one rsqrt between them (with the call, a fit took 0.23 s, not 0.17 s).
         dx, dy, dz = rest[0] + ux, rest[1] + uy - o, rest[2] + uz
         ddx, ddy, ddz = dux, duy - do, duz
         r2 = dx * dx + dy * dy + dz * dz
