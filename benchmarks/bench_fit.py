@@ -3,8 +3,10 @@
 Same problem, same run: the landing test on the paper pool (31 x 41 vertices, full mesh),
 a target curve from spring 30, damping 4 plus 2 % noise, the same start and box.
 - jaxwater: optimistix Levenberg-Marquardt through the jitted rollout (forward-mode
-  Jacobian), bounded log-sigmoid parameters; also the whole `jaxwater.fit.fit` (closed-form
-  start + LM + fresh-rollout check).
+  Jacobian), bounded log-sigmoid parameters: optimistix's LM as it comes, with the one-pass
+  Jacobian, and as in jaxwater.fit (one-pass Jacobian, plus a stop when the Gauss-Newton
+  step can gain nothing more: `jaxwater.fit._fit.levenberg_marquardt`); also the whole
+  `jaxwater.fit.fit` (closed-form start + LM + fresh-rollout check).
 - scipy: `scipy.optimize.least_squares` (trf, bounds) with 2-point finite differences on the
   NumPy rollout of `jaxwater.reference`.
 Times per fit after compile (medians), compile time, and a second process's start-to-first-
@@ -75,7 +77,7 @@ def bench_scipy(y_target):
     return statistics.median(times), sol.x, sol.nfev + sol.njev * 2
 
 
-def bench_optimistix(y_target, fused: bool):
+def bench_optimistix(y_target, fused: bool, gain_stop: bool = False):
     mesh = TEST.mesh()
     lo, hi = jnp.asarray(LO, jnp.float32), jnp.asarray(HI, jnp.float32)
     y_t = jnp.asarray(y_target, jnp.float32)
@@ -90,6 +92,10 @@ def bench_optimistix(y_target, fused: bool):
         return (y - y_t) / scale
 
     solver = optx.LevenbergMarquardt(rtol=1e-5, atol=1e-6)
+    if gain_stop:
+        from jaxwater.fit._fit import levenberg_marquardt
+
+        solver = levenberg_marquardt()
     if fused:
         from jaxwater.fit._fit import fused_jacobian
 
@@ -190,6 +196,7 @@ def main() -> None:
     t, y = _target_curve()
     jx_fit, jx_compile, jx_p, jx_steps = bench_optimistix(y, fused=False)
     fu_fit, fu_compile, fu_p, fu_steps = bench_optimistix(y, fused=True)
+    gs_fit, gs_compile, gs_p, gs_steps = bench_optimistix(y, fused=True, gain_stop=True)
     sp_fit, sp_p, sp_evals = bench_scipy(y)
     jf_fit, jf_compile, jf_p = bench_jaxwater_fit(t, y)
     procs = bench_second_process()
@@ -205,9 +212,14 @@ def main() -> None:
         f"{jx_compile:.1f} | {jx_p[0]:.3f} | {jx_p[1]:.3f} | {sp_fit / jx_fit:.1f}x |"
     )
     print(
-        f"| optimistix LM, one-pass jacfwd Jacobian (as in jaxwater.fit), {fu_steps} steps | "
+        f"| optimistix LM, one-pass jacfwd Jacobian, optimistix's stop, {fu_steps} steps | "
         f"{fu_fit:.3f} | {fu_compile:.1f} | {fu_p[0]:.3f} | {fu_p[1]:.3f} | "
         f"{sp_fit / fu_fit:.1f}x |"
+    )
+    print(
+        f"| optimistix LM, one-pass Jacobian + Gauss-Newton gain stop (as in jaxwater.fit), "
+        f"{gs_steps} steps | {gs_fit:.3f} | {gs_compile:.1f} | {gs_p[0]:.3f} | {gs_p[1]:.3f} | "
+        f"{sp_fit / gs_fit:.1f}x |"
     )
     print(
         f"| jaxwater.fit.fit (start + LM + check) | {jf_fit:.3f} | {jf_compile:.1f} | "
@@ -217,6 +229,8 @@ def main() -> None:
         f"| scipy least_squares, 2-point FD on NumPy ({sp_evals} rollouts) | {sp_fit:.3f} | "
         f"- | {sp_p[0]:.3f} | {sp_p[1]:.3f} | 1.0x |"
     )
+    dev = max(abs(a - b) / abs(b) for a, b in zip(gs_p, sp_p))
+    print(f"\nLargest relative difference of jaxwater.fit's LM parameters from scipy's: {dev:.1e}")
     print("\n### Start-to-first-fit of a fresh process (metric target, persistent cache)\n")
     print(
         "| process | import + cache on (s) | first fit (s) | same fit again (s) | "

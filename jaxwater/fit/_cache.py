@@ -139,14 +139,15 @@ def _load_or_export(key: str, fn: Callable, args) -> Callable:
         try:
             exp = export.deserialize(bytearray(path.read_bytes()))
             STATS["loaded"] += 1
-            return jax.jit(exp.call)
+            return _first_call_light(jax.jit(exp.call), exp)
         except Exception:  # a damaged or foreign entry: trace again and replace it
             pass
     structs = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), args)
     STATS["traced"] += 1
     jitted = jax.jit(fn)
-    # Custom calls (LAPACK kernels of the LM's QR solve) have no cross-version guarantee;
-    # the key pins the exact jax and jaxlib versions, so allow those this program uses.
+    # Custom calls (LAPACK kernels, say) have no cross-version guarantee; the key pins the
+    # exact jax and jaxlib versions, so allow those a program uses. The fit's own programs
+    # hold none (see _small_qr and _first_call_light).
     text = jitted.lower(*structs).as_text()
     targets = sorted(set(re.findall(r"custom_call @([\w.$-]+)", text)))
     checks = [export.DisabledSafetyCheck.custom_call(t) for t in targets]
@@ -154,4 +155,46 @@ def _load_or_export(key: str, fn: Callable, args) -> Callable:
     path.parent.mkdir(parents=True, exist_ok=True)
     write_bytes(path, bytes(exp.serialize()))
     STATS["exported"] += 1
-    return jax.jit(exp.call)
+    return _first_call_light(jax.jit(exp.call), exp)
+
+
+def _first_call_light(run: Callable, exp) -> Callable:
+    """``run`` whose first call (when the program is lowered) skips JAX's LAPACK set-up if
+    the exported program holds no custom calls at all.
+
+    Calling an exported program initialises JAX's LAPACK kernels whatever the program
+    holds, and that imports scipy.linalg: ~0.5 s of a second process's start-up. The fit's
+    programs hold no LAPACK calls (their small QR solves are plain JAX ops, `_small_qr`),
+    which the export records: every custom call it found is in its disabled checks. A
+    LAPACK lowering elsewhere still initialises LAPACK itself (jaxlib's
+    `prepare_lapack_call`), so nothing else changes. Without that record, or if JAX's
+    internals differ, the first call is the plain one.
+    """
+    if exp.disabled_safety_checks:
+        return run
+    try:
+        from jax._src.lax import linalg
+    except ImportError:
+        return run
+    if not callable(getattr(linalg, "initialize_lapack", None)):
+        return run
+    done = False
+
+    def call(*args):
+        nonlocal done
+        if done:
+            return run(*args)
+        saved = linalg.initialize_lapack
+        linalg.initialize_lapack = _no_op
+        try:
+            out = run(*args)
+        finally:
+            linalg.initialize_lapack = saved
+        done = True
+        return out
+
+    return call
+
+
+def _no_op() -> None:
+    return None

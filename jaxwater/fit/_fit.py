@@ -164,15 +164,56 @@ def fused_jacobian(fn):
     return wrapped
 
 
+# The stop of `levenberg_marquardt`: the Gauss-Newton model promises less than this
+# fraction of the loss (float32 resolves a loss to ~1e-7; float64 to far less).
+_FTOL = {4: 1e-6, 8: 1e-10}
+
+
+@functools.lru_cache(maxsize=1)
+def levenberg_marquardt():
+    """optimistix's `LevenbergMarquardt` that also stops when it can gain nothing more.
+
+    optimistix stops LM when one accepted step changes every residual by less than
+    atol + rtol |f|. On a fit whose optimum has a non-zero residual (a noisy curve, an
+    unreachable look) the last steps then chase round-off: the loss is at its minimum to
+    float32's resolution, trial steps go up or down by noise, are rejected and shrink (7 of
+    12 steps of the benchmark fit). This solver also stops, like MINPACK's ``ftol`` test,
+    when at the accepted point the full (undamped) Gauss-Newton step predicts a relative
+    loss decrease below `_FTOL`: 0.5 f^T J (J^T J)^+ J^T f <= ftol * 0.5 |f|^2. The
+    prediction does not depend on LM's damping, so a shrunken trust region cannot stop it
+    early; far from the optimum the linear model promises much. Result codes are LM's.
+    """
+    import optimistix as optx  # here, not at import: see _result_name
+
+    from ._small_qr import _apply_qt, householder, small_qr_solver
+
+    class _LM(optx.LevenbergMarquardt):
+        def terminate(self, fn, y, args, options, state, tags):
+            done, result = super().terminate(fn, y, args, options, state, tags)
+            f = jnp.concatenate([jnp.ravel(x) for x in jax.tree.leaves(state.f_info.residual)])
+            jac = state.f_info.jac.as_matrix().reshape(f.shape[0], -1)
+            ftol = _FTOL.get(f.dtype.itemsize, 1e-6)
+            # Gain of the Gauss-Newton step, times 2: |Q^T f|^2 with J = Q R.
+            vs, _ = householder(jac)
+            gain = jnp.sum(_apply_qt(vs, f)[: jac.shape[1]] ** 2)
+            flat = (state.num_accepted_steps > 0) & (gain <= ftol * jnp.sum(f * f))
+            return done | flat, result
+
+    # The damped systems are solved without LAPACK: see _small_qr.
+    return _LM(rtol=1e-5, atol=1e-6, linear_solver=small_qr_solver())
+
+
 @functools.lru_cache(maxsize=32)
 def _solver(spec: _Spec, lm_steps: int, nm_steps: int):
     """The jitted, vmapped (over starts) fit of one spec: LM, then (metrics) NelderMead."""
-    import optimistix as optx  # here, not at import: see _result_name
-
-    lm = optx.LevenbergMarquardt(rtol=1e-5, atol=1e-6)
-    nm = optx.NelderMead(rtol=1e-6, atol=1e-6, rdelta=0.0, adelta=0.1)
 
     def one(z0, args):
+        # optimistix is imported when the program is traced, not when it is loaded from the
+        # start-up cache: see _result_name.
+        import optimistix as optx
+
+        lm = levenberg_marquardt()
+        nm = optx.NelderMead(rtol=1e-6, atol=1e-6, rdelta=0.0, adelta=0.1)
         if spec.mode == "curve":
             res_fn = fused_jacobian(lambda z, a: _curve_residuals(spec, z, a))
         else:
@@ -195,9 +236,12 @@ def _solver(spec: _Spec, lm_steps: int, nm_steps: int):
             # Keep the best of start, LM and NelderMead: LM follows the surrogates, which can
             # lead away from the exact optimum; the result is never worse than its start.
             cands = jnp.stack([z0, z1, nsol.value])
-            z2 = cands[jnp.argmin(jax.vmap(lambda z: loss(z, args))(cands))]
-            out.update(z=z2, nm_result=nsol.result._value, nm_steps=nsol.stats["num_steps"])
-            out["loss"] = loss(z2, args)
+            losses = jax.vmap(lambda z: loss(z, args))(cands)
+            best = jnp.argmin(losses)
+            out.update(
+                z=cands[best], nm_result=nsol.result._value, nm_steps=nsol.stats["num_steps"]
+            )
+            out["loss"] = losses[best]
         else:
             out.update(z=z1, nm_result=jnp.array(0), nm_steps=jnp.array(0))
             r = _curve_residuals(spec, z1, args)
