@@ -7,9 +7,10 @@ a keypress nor a different step count recompiles anything.
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["PRESET_BODIES", "ScenePhysics"]
@@ -19,10 +20,29 @@ __all__ = ["PRESET_BODIES", "ScenePhysics"]
 PLAYER_SPEED = 10.0  # the paper's CharacterControl speed (world units per second)
 PRESET_BODIES = {"paper-pool": "small", "paper-pool-large": "large", "paper-pool-both": "both"}
 N_DROP_SLOTS = 6  # pre-allocated, inactive bodies that space drops into the pool
-TRACES = 0  # how often `_advance_scene` was traced: 1 per process, whatever n or the params
+TRACES = 0  # how often `_advance_scene` was traced: once per ScenePhysics, whatever n or params
 
 
-@eqx.filter_jit
+class _Static:
+    """The non-array part of a scene as a jit static argument, hashed by identity: jit
+    then never hashes or compares the scene's structure per call (eqx.filter_jit did, about
+    1 ms a frame; see ScenePhysics.advance)."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def __hash__(self) -> int:
+        return id(self)
+
+    def __eq__(self, other) -> bool:
+        return self is other
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _advance_jit(static: _Static, dynamic, state, move, cp, cf, n):
+    return _advance_scene(eqx.combine(dynamic, static.value), state, move, cp, cf, n)
+
+
 def _advance_scene(scene, state, move, cp, cf, n):
     """n scene steps in one compiled call; n is traced, so one compilation serves every n.
 
@@ -76,7 +96,15 @@ class ScenePhysics:
         self.waves = self.scene.waves
         self.player = int(self.scene.player)
         self.drop_slots = list(range(self.scene.n_bodies - drop_slots, self.scene.n_bodies))
+        self._split()
         self.reset()
+
+    def _split(self) -> None:
+        # The scene's arrays go to the compiled advance as arguments; the rest is static.
+        dynamic, static = eqx.partition(self.scene, eqx.is_array)
+        if getattr(self, "_static", None) is None or not eqx.tree_equal(static, self._static.value):
+            self._static = _Static(static)
+        self._dynamic = dynamic
 
     @property
     def params(self):
@@ -96,6 +124,7 @@ class ScenePhysics:
         self.scene = self.scene.replace(
             params=self.scene.params.replace(spring=spring, damping=damping)
         )
+        self._split()
 
     def drop(self, rng: np.random.Generator) -> bool:
         """Activate a free slot (or one whose body left the pool) 4 units above the water."""
@@ -112,15 +141,16 @@ class ScenePhysics:
         if n <= 0:
             return
         ft = self.mesh.rest.dtype
-        cp = np.zeros(3) if click_point is None else np.asarray(click_point, float)
-        cf = 0.0 if click_point is None else float(click_force)
-        self.state = _advance_scene(
-            self.scene,
+        cp = np.zeros(3, ft) if click_point is None else np.asarray(click_point, ft)
+        cf = np.asarray(0.0 if click_point is None else click_force, ft)
+        self.state = _advance_jit(
+            self._static,
+            self._dynamic,
             self.state,
-            jnp.asarray(move, ft),
-            jnp.asarray(cp, ft),
-            jnp.asarray(cf, ft),
-            jnp.asarray(int(n), jnp.int32),
+            np.asarray(move, ft),
+            cp,
+            cf,
+            np.asarray(int(n), np.int32),
         )
         self._refresh()
 
