@@ -138,3 +138,28 @@ def test_no_opengl_is_a_clear_error(tmp_path, tmp_path_factory):
     assert "could not create a headless OpenGL context" in run.stderr
     assert "libegl1 libgl1-mesa-dri" in run.stderr
     assert not out.exists()
+
+
+def test_render_scale_below_one_stretches_the_same_picture(tmp_path, tmp_path_factory):
+    # --render-scale 0.5 draws a quarter of the pixels into the renderer's frame texture and
+    # stretches it over the window: the same scene, softer, at the window's size.
+    from skimage.metrics import structural_similarity
+
+    frames = {}
+    for scale in ("1", "0.5"):
+        out = tmp_path / scale
+        cmd = [sys.executable, "-m", "jaxwater.cli", "play", "--frames", "4", "--out", str(out)]
+        cmd += ["--size", "320x240", "--keys", "_:4", "--render-scale", scale]
+        run = subprocess.run(
+            cmd, env=play_env(tmp_path_factory), capture_output=True, text=True, timeout=300
+        )
+        assert run.returncode == 0, run.stdout + run.stderr
+        frames[scale] = np.asarray(Image.open(out / "frame_0003.png"))
+        assert json.loads((out / "state.json").read_text())["render_scale"] == float(scale)
+    full, half = frames["1"], frames["0.5"]
+    assert half.shape == full.shape == (240, 320, 3)
+    # the HUD (top left, full resolution in both) is left out of the comparison
+    a, b = full[60:], half[60:]
+    ssim = structural_similarity(a, b, channel_axis=-1)
+    assert 0.6 < ssim < 0.999, ssim
+    assert np.abs(a.astype(float) - b).mean() < 12.0

@@ -269,6 +269,36 @@ def test_draw_into_a_given_framebuffer_matches_render(renderer):
     assert np.abs(drawn[::-1].astype(int) - img).max() <= 2
 
 
+def test_draw_into_a_larger_framebuffer_stretches_the_frame(renderer, monkeypatch):
+    # Dynamic resolution (jaxwater.play): a framebuffer twice the renderer's size gets the
+    # frame stretched over all of it, by a linear-filtered glBlitFramebuffer where the GL
+    # library has one, else by a shader pass; both give the same pixels (but for the edge rows).
+    from jaxwater.render import _renderer as RR
+
+    s = R.example_scene()
+    img = renderer.render(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"])
+    fbo = renderer.ctx.simple_framebuffer((2 * W, 2 * H))
+
+    def drawn():
+        fbo.use()
+        fbo.clear(0.0, 0.0, 0.0, 1.0)
+        renderer.draw(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"], framebuffer=fbo)
+        a = np.frombuffer(fbo.read(components=3, alignment=1), np.uint8)
+        return a.reshape(2 * H, 2 * W, 3)[::-1].astype(int)
+
+    assert RR._gl_blit() is not None  # Mesa's libglvnd has it
+    blit = drawn()
+    monkeypatch.setattr(RR, "_gl_blit", lambda: None)
+    shader = drawn()
+    fbo.release()
+    # the same pixels inside; on the outermost rows the two clamp the filter differently
+    assert np.abs(blit - shader)[1:-1, 1:-1].max() <= 1
+    assert np.abs(blit - shader).mean() < 0.05
+    # every 2 x 2 block of the stretched frame averages to about its source pixel
+    blocks = blit.reshape(H, 2, W, 2, 3).mean(axis=(1, 3))
+    assert np.abs(blocks - img)[2:-2, 2:-2].mean() < 6.0
+
+
 def test_existing_context_is_used(renderer):
     other = R.Renderer(64, 48, ctx=renderer.ctx)
     assert other.ctx is renderer.ctx

@@ -11,6 +11,7 @@ import functools
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["PRESET_BODIES", "ScenePhysics"]
@@ -40,7 +41,30 @@ class _Static:
 
 @functools.partial(jax.jit, static_argnums=0)
 def _advance_jit(static: _Static, dynamic, state, move, cp, cf, n):
-    return _advance_scene(eqx.combine(dynamic, static.value), state, move, cp, cf, n)
+    scene = eqx.combine(dynamic, static.value)
+    state = _advance_scene(scene, state, move, cp, cf, n)
+    return state, _frame_data(scene, state)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _frame_jit(static: _Static, dynamic, state):
+    return _frame_data(eqx.combine(dynamic, static.value), state)
+
+
+def _frame_data(scene, state):
+    """What a frame reads from the physics, as one float32 array (one device-to-host copy):
+    the (V, 3) vertices rest + displacement, then per body position (3), orientation (4),
+    velocity (3) and active (1), then t. `ScenePhysics._unpack` splits it."""
+    b = state.bodies
+    parts = (
+        scene.mesh.rest + state.water.displacement,
+        b.position,
+        b.orientation,
+        b.velocity,
+        b.active,
+        state.t,
+    )
+    return jnp.concatenate([jnp.ravel(x).astype(jnp.float32) for x in parts])
 
 
 def _advance_scene(scene, state, move, cp, cf, n):
@@ -96,6 +120,7 @@ class ScenePhysics:
         self.waves = self.scene.waves
         self.player = int(self.scene.player)
         self.drop_slots = list(range(self.scene.n_bodies - drop_slots, self.scene.n_bodies))
+        self._body_consts = None
         self._split()
         self.reset()
 
@@ -143,7 +168,7 @@ class ScenePhysics:
         ft = self.mesh.rest.dtype
         cp = np.zeros(3, ft) if click_point is None else np.asarray(click_point, ft)
         cf = np.asarray(0.0 if click_point is None else click_force, ft)
-        self.state = _advance_jit(
+        self.state, data = _advance_jit(
             self._static,
             self._dynamic,
             self.state,
@@ -152,13 +177,33 @@ class ScenePhysics:
             cf,
             np.asarray(int(n), np.int32),
         )
-        self._refresh()
+        self._unpack(data)
 
     def _refresh(self) -> None:
+        self._unpack(_frame_jit(self._static, self._dynamic, self.state))
+
+    def _unpack(self, data) -> None:
         # One host copy per physics update; every reader this frame shares it.
-        self._bodies = self._S.body_arrays(self.scene, self.state)
-        self._vertices = self._S.water_vertices(self.scene, self.state)
-        self.t = float(self.state.t)
+        d = np.asarray(data)
+        nv, nb = self.mesh.n_vertices, self.scene.n_bodies
+        self._vertices = d[: 3 * nv].reshape(nv, 3)
+        o = 3 * nv
+        pos, quat, vel = (
+            d[o : o + 3 * nb],
+            d[o + 3 * nb : o + 7 * nb],
+            d[o + 7 * nb : o + 10 * nb],
+        )
+        if self._body_consts is None:  # kind, size, colour: fixed for this scene
+            full = self._S.body_arrays(self.scene, self.state)
+            self._body_consts = {k: full[k] for k in ("kind", "size", "color")}
+        self._bodies = {
+            **self._body_consts,
+            "position": pos.reshape(nb, 3),
+            "quaternion": quat.reshape(nb, 4),
+            "velocity": vel.reshape(nb, 3),
+            "active": d[o + 10 * nb : o + 11 * nb] > 0.5,
+        }
+        self.t = float(d[o + 11 * nb])
 
     def water_vertices(self) -> np.ndarray:
         return self._vertices

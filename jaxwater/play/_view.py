@@ -1,8 +1,9 @@
 """Drawing the game with `jaxwater.render` at a render scale, with dynamic resolution.
 
 Part of `jaxwater.play`. At scale 1 the renderer draws straight into the window's framebuffer.
-Below 1 it draws into an offscreen texture of (scale x window) pixels that is stretched over
-the window with bilinear filtering (the HUD is drawn on top at full resolution). With
+Below 1 a renderer of (scale x window) pixels draws into its own frame texture, which is
+stretched over the window with bilinear filtering (the HUD is drawn on top at full
+resolution). With
 ``scale="auto"`` the scale follows the frame time, as games do on slow GPUs: every second the
 median frame time is compared with the target frame rate and the scale steps down (or back
 up), so a software rasteriser still gets a fluid window.
@@ -19,20 +20,6 @@ __all__ = ["SCALES", "ScaleController", "View"]
 
 # The steps dynamic resolution moves between (fractions of the window's width and height).
 SCALES = (1.0, 0.85, 0.7, 0.6, 0.5, 0.42, 0.35, 0.3, 0.25)
-
-_VS = """
-#version 330
-in vec2 in_pos;
-out vec2 uv;
-void main() { uv = in_pos * 0.5 + 0.5; gl_Position = vec4(in_pos, 0.0, 1.0); }
-"""
-_FS = """
-#version 330
-in vec2 uv;
-out vec4 color;
-uniform sampler2D tex;
-void main() { color = vec4(texture(tex, uv).rgb, 1.0); }
-"""
 
 
 class ScaleController:
@@ -101,26 +88,17 @@ class View:
         self.controller = controller
         self.ripples = Ripples(seed=game.config.seed)
         game.on_reset.append(self.ripples.reset)
-        self._renderers: dict[float, tuple] = {}
-        self._prog = ctx.program(vertex_shader=_VS, fragment_shader=_FS)
-        quad = np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype="f4")
-        self._vbo = ctx.buffer(quad.tobytes())
-        self._vao = ctx.vertex_array(self._prog, [(self._vbo, "2f", "in_pos")])
+        self._renderers: dict = {}  # scale -> Renderer
 
     def _renderer(self, scale: float):
-        """(renderer, framebuffer or None, texture or None) for a scale, built once."""
+        """The renderer for a scale (window size times scale), built once."""
         if scale not in self._renderers:
             from jaxwater.render import Renderer
 
             w, h = self.game.config.width, self.game.config.height
-            if scale >= 1.0:
-                self._renderers[scale] = (Renderer(w, h, ctx=self.ctx), None, None)
-            else:
-                sw, sh = max(int(round(w * scale)), 16), max(int(round(h * scale)), 16)
-                tex = self.ctx.texture((sw, sh), 4)
-                tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-                fbo = self.ctx.framebuffer([tex], self.ctx.depth_renderbuffer((sw, sh)))
-                self._renderers[scale] = (Renderer(sw, sh, ctx=self.ctx), fbo, tex)
+            if scale < 1.0:
+                w, h = max(int(round(w * scale)), 16), max(int(round(h * scale)), 16)
+            self._renderers[scale] = Renderer(w, h, ctx=self.ctx)
         return self._renderers[scale]
 
     def draw(self, target: moderngl.Framebuffer) -> None:
@@ -128,7 +106,9 @@ class View:
         g = self.game
         f = g.frame_data()
         phys = g.physics
-        renderer, fbo, tex = self._renderer(self.controller.scale)
+        scale = self.controller.scale
+        renderer = self._renderer(scale)
+        # below scale 1 the renderer stretches its frame over the window (a linear blit)
         renderer.draw(
             f["vertices"],
             mesh=phys.mesh,
@@ -137,14 +117,7 @@ class View:
             bodies=f["bodies"],
             camera=self.camera,
             ripples=self.ripples,
-            framebuffer=target if fbo is None else fbo,
+            framebuffer=target,
         )
-        if fbo is not None:
-            target.use()
-            self.ctx.viewport = (0, 0, g.config.width, g.config.height)
-            self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
-            tex.use(0)
-            self._prog["tex"].value = 0
-            self._vao.render(moderngl.TRIANGLE_STRIP)
         target.use()
         self.ctx.viewport = (0, 0, g.config.width, g.config.height)

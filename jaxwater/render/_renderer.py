@@ -216,6 +216,34 @@ class _Variants:
         return list(self._progs.values())
 
 
+_GL_READ_FRAMEBUFFER, _GL_DRAW_FRAMEBUFFER = 0x8CA8, 0x8CA9
+_GL_COLOR_BUFFER_BIT, _GL_LINEAR = 0x4000, 0x2601
+
+
+@functools.lru_cache(maxsize=1)
+def _gl_blit():
+    """(glBindFramebuffer, glBlitFramebuffer) from the system's GL dispatch library
+    (libglvnd's libOpenGL, which serves the current context of any API: EGL or GLX), or
+    None where it cannot be loaded (then `Renderer.draw` stretches with a shader pass)."""
+    import ctypes
+    import ctypes.util
+
+    for name in (ctypes.util.find_library("OpenGL"), "libOpenGL.so.0", "libGL.so.1"):
+        if not name:
+            continue
+        try:
+            lib = ctypes.CDLL(name)
+            bind, blit = lib.glBindFramebuffer, lib.glBlitFramebuffer
+        except (OSError, AttributeError):
+            continue
+        bind.argtypes = [ctypes.c_uint, ctypes.c_uint]
+        bind.restype = None
+        blit.argtypes = [ctypes.c_int] * 8 + [ctypes.c_uint, ctypes.c_uint]
+        blit.restype = None
+        return bind, blit
+    return None
+
+
 def _check_size(name: str, v) -> int:
     if isinstance(v, bool) or not isinstance(v, int | np.integer):
         raise TypeError(f"{name} must be an int number of pixels; got {v!r}")
@@ -813,7 +841,9 @@ class Renderer:
         framebuffer=None,
     ) -> None:
         """Draw one frame into ``framebuffer`` (default: the one bound now, e.g. a window's),
-        without reading it back. Same arguments as `render`; the viewport is width x height."""
+        without reading it back. Same arguments as `render`. A framebuffer of another size
+        than the renderer's gets the frame stretched over all of it (linear filtering), as
+        `jaxwater.play` does for dynamic resolution."""
         import moderngl
 
         target = self.ctx.detect_framebuffer() if framebuffer is None else framebuffer
@@ -824,6 +854,19 @@ class Renderer:
             # a blit is a copy on llvmpipe; the full-screen shader pass cost ~5 ms of CPU
             self.ctx.copy_framebuffer(target, self._present_fbo)
             return
+        gl = _gl_blit()
+        if gl is not None:
+            # another size (dynamic resolution): a linear-filtered blit stretches the frame;
+            # llvmpipe does it in ~1 ms at 1280x720 against ~4.5 ms for the shader pass
+            # below, with the same pixels (moderngl's copy_framebuffer does not scale)
+            bind, blit = gl
+            bind(_GL_READ_FRAMEBUFFER, self._present_fbo.glo)
+            bind(_GL_DRAW_FRAMEBUFFER, target.glo)
+            tw, th = target.size
+            blit(0, 0, self.width, self.height, 0, 0, tw, th, _GL_COLOR_BUFFER_BIT, _GL_LINEAR)
+            target.use()  # moderngl's own binding again
+            return
+        self.ctx.viewport = (0, 0, *target.size)  # all of the target, not our size
         self.ctx.disable(moderngl.DEPTH_TEST)
         self._frame_color.use(0)
         self._comp_vao.render(moderngl.TRIANGLES, vertices=3)
