@@ -244,8 +244,11 @@ def _solver(spec: _Spec, lm_steps: int, nm_steps: int):
             out["loss"] = losses[best]
         else:
             out.update(z=z1, nm_result=jnp.array(0), nm_steps=jnp.array(0))
-            r = _curve_residuals(spec, z1, args)
-            out["loss"] = jnp.sqrt(jnp.mean(r * r))
+            # LM's residuals at its solution (no second rollout); a start whose LM ended
+            # non-finite ranks last among the starts
+            r = sol.state.f_info.residual
+            rms = jnp.sqrt(jnp.mean(r * r))
+            out["loss"] = jnp.where(jnp.all(jnp.isfinite(sol.value)), rms, jnp.inf)
         return out
 
     # Exported across processes when the start-up cache is on: tracing this program
