@@ -286,7 +286,7 @@ def test_draw_into_a_larger_framebuffer_stretches_the_frame(renderer, monkeypatc
         a = np.frombuffer(fbo.read(components=3, alignment=1), np.uint8)
         return a.reshape(2 * H, 2 * W, 3)[::-1].astype(int)
 
-    assert RR._gl_blit() is not None  # Mesa's libglvnd has it
+    assert renderer._mesa and RR._gl_blit() is not None  # Mesa's libglvnd has it
     blit = drawn()
     monkeypatch.setattr(RR, "_gl_blit", lambda: None)
     shader = drawn()

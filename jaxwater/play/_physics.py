@@ -127,6 +127,7 @@ class ScenePhysics:
     def _split(self) -> None:
         # The scene's arrays go to the compiled advance as arguments; the rest is static.
         dynamic, static = eqx.partition(self.scene, eqx.is_array)
+        dynamic = jax.tree.map(jnp.asarray, dynamic)  # NumPy leaves on the device once
         if getattr(self, "_static", None) is None or not eqx.tree_equal(static, self._static.value):
             self._static = _Static(static)
         self._dynamic = dynamic

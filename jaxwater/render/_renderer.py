@@ -224,7 +224,10 @@ _GL_COLOR_BUFFER_BIT, _GL_LINEAR = 0x4000, 0x2601
 def _gl_blit():
     """(glBindFramebuffer, glBlitFramebuffer) from the system's GL dispatch library
     (libglvnd's libOpenGL, which serves the current context of any API: EGL or GLX), or
-    None where it cannot be loaded (then `Renderer.draw` stretches with a shader pass)."""
+    None where it cannot be loaded (then `Renderer.draw` stretches with a shader pass).
+    Used on Mesa only (where it is tested: the renderer checks GL_VERSION): on a GPU the
+    shader pass costs nothing, and another vendor's library may not dispatch to moderngl's
+    context."""
     import ctypes
     import ctypes.util
 
@@ -310,6 +313,7 @@ class Renderer:
         self.ripple_resolution = _check_size("ripple_resolution", ripple_resolution)
         self._own_ctx = ctx is None
         self.ctx = create_context() if ctx is None else ctx
+        self._mesa = "Mesa" in str(self.ctx.info.get("GL_VERSION", ""))  # see _gl_blit
         limit = min(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", MAX_SIZE), MAX_SIZE)
         if self.width > limit or self.height > limit:
             raise ValueError(
@@ -854,7 +858,7 @@ class Renderer:
             # a blit is a copy on llvmpipe; the full-screen shader pass cost ~5 ms of CPU
             self.ctx.copy_framebuffer(target, self._present_fbo)
             return
-        gl = _gl_blit()
+        gl = _gl_blit() if self._mesa else None
         if gl is not None:
             # another size (dynamic resolution): a linear-filtered blit stretches the frame;
             # llvmpipe does it in ~1 ms at 1280x720 against ~4.5 ms for the shader pass
