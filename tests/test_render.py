@@ -228,8 +228,10 @@ def _moving_pool_frames(r, camera, n=8):
 def test_shader_variants_leave_the_pixels_unchanged(renderer, camera, monkeypatch):
     # Triangles are drawn with the foam / ripple terms left out where _cull shows they are
     # 0; the frame must be the one the full shader on every triangle gives, bit for bit.
+    # (This renderer is small enough to skip the sort, see the next test: force it here.)
     from jaxwater.render import _renderer
 
+    monkeypatch.setattr(_renderer, "_CULL_MIN_PIXELS", 0)
     seen = []
 
     def spy(*args, **kwargs):
@@ -248,6 +250,37 @@ def test_shader_variants_leave_the_pixels_unchanged(renderer, camera, monkeypatc
     print(f"{camera}: triangles plain / foam / ripples / both over 8 frames: {counts}")
     assert counts[0] > 0.3 * counts.sum()  # the split does leave work out
     assert counts[2] + counts[3] > 0  # and rings were live
+
+
+@pytest.mark.parametrize("camera", ["three_quarter", "top"])
+def test_small_frames_skip_the_variant_sort_with_the_same_pixels(renderer, camera, monkeypatch):
+    # Up to _CULL_MIN_PIXELS the water is drawn unsorted with the full shader (the sort's
+    # CPU time is more than it saves there): the frames are the sorted ones, bit for bit,
+    # also a frame without ripples after frames whose rings filled the ripple layer.
+    from jaxwater.render import _renderer
+
+    assert renderer.width * renderer.height <= _renderer._CULL_MIN_PIXELS
+    calls = []
+    classes = _renderer.water_classes
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return classes(*args, **kwargs)
+
+    monkeypatch.setattr(_renderer, "water_classes", spy)
+    s = R.example_scene()
+
+    def frames():
+        out = _moving_pool_frames(renderer, camera)
+        return [*out, renderer.render(s["vertices"], s["mesh"], s["t"], s["waves"], camera=camera)]
+
+    unsorted = frames()
+    assert not calls
+    monkeypatch.setattr(_renderer, "_CULL_MIN_PIXELS", 0)
+    sorted_ = frames()
+    assert calls
+    for a, b in zip(unsorted, sorted_, strict=True):
+        assert np.array_equal(a, b)
 
 
 def test_waves_move_the_rendered_surface(renderer):

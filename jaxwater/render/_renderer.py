@@ -216,6 +216,11 @@ class _Variants:
         return list(self._progs.values())
 
 
+# Frames of at most this many pixels skip the per-frame shader-variant sort of the water
+# triangles (`Renderer._variant_ranges`); measured on llvmpipe: at 640x360 the full variant
+# everywhere is 0.6 ms faster per frame, at 1280x720 the sort saves 2.5 ms.
+_CULL_MIN_PIXELS = 640 * 360
+
 _GL_READ_FRAMEBUFFER, _GL_DRAW_FRAMEBUFFER = 0x8CA8, 0x8CA9
 _GL_COLOR_BUFFER_BIT, _GL_LINEAR = 0x4000, 0x2601
 
@@ -510,6 +515,7 @@ class Renderer:
         self._tris = tris
         # rewritten every frame: the triangles sorted by shader variant (see _water_pass)
         self._water_ibo = ctx.buffer(tris.tobytes(), dynamic=True)
+        self._water_order = None  # None: the buffer holds the triangles in mesh order
         self._capture_vao = ctx.vertex_array(self._p_capture, [])
         self._n_indices = tris.size
         self._n_vertices = nx * nz
@@ -721,7 +727,17 @@ class Renderer:
 
     def _variant_ranges(self, v, waves, t, bodies, cam, parts):
         """Sort the water triangles by shader variant into the index buffer; returns
-        [(foam, ripples, first index, index count)] (see _cull for why it is exact)."""
+        [(foam, ripples, first index, index count)] (see _cull for why it is exact).
+
+        Small frames (up to `_CULL_MIN_PIXELS`) draw every triangle with the full variant
+        instead: the same pixels (a variant only leaves out terms that are 0 there), and the
+        sorting's CPU time (~1 ms) is more than the shading it saves at that size."""
+        if self.width * self.height <= _CULL_MIN_PIXELS:
+            if self._water_order is not None:  # the index buffer holds a sorted order
+                self._water_ibo.write(np.ascontiguousarray(self._tris).tobytes())
+                self._water_order = None
+            # without live rings the ripple layer may not have been cleared: no RIPPLES
+            return [(True, parts is not None, 0, 3 * len(self._tris))]
         s = self.style
         # the thickness below which foam can show, plus a margin for depth precision
         thin = s.foam_distance * self._foam_max / s.foam_amount
@@ -754,6 +770,7 @@ class Renderer:
         )
         order = np.argsort(cls, kind="stable")
         self._water_ibo.write(np.ascontiguousarray(self._tris[order]).tobytes())
+        self._water_order = order
         counts = np.bincount(cls, minlength=4)
         out, first = [], 0
         for c in range(4):
