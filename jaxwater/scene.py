@@ -723,7 +723,10 @@ def _step(scene: Scene, rest, carry, ctrl):
     touched = bs.touched | touched_now
 
     # ---- the bodies push the water (Eq. 2)
-    if scene.buoyancy or scene.push_mode == "contact":
+    # At their contacts (buoyancy, contact mode), or the paper's down-cast rays, whose
+    # surface query also serves the click below.
+    at_contacts = scene.buoyancy or scene.push_mode == "contact"
+    if at_contacts:
         bi, _ = _slot_arrays(bd)
         pts, nrm = mpt, mn
         if scene.buoyancy:
@@ -765,7 +768,7 @@ def _step(scene: Scene, rest, carry, ctrl):
         force = bd.mass[bi] * scene.gravity + impact
     force = jnp.where(ok, force, 0.0)
     # The click (MeshDeformerInput): the point re-cast on the water, pushed at offset 0.1.
-    if scene.buoyancy or scene.push_mode == "contact":
+    if at_contacts:
         cq = _b.surface_query(
             scene.mesh, pos_rows, vel_rows, scene.waves, t, cpoint[None, 0], cpoint[None, 2]
         )
