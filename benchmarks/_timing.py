@@ -17,3 +17,43 @@ def median_time(fn, repeats: int = REPEATS) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+def _cpu_ticks():
+    """(busy, steal, total) jiffies of all CPUs from /proc/stat, or None off Linux."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    steal = fields[7] if len(fields) > 7 else 0
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)
+    total = sum(fields[:8])
+    return total - idle - steal, steal, total
+
+
+class Steal:
+    """The share of CPU time the hypervisor gave to other guests while the block ran.
+
+    On a shared virtual machine that time is lost to every thread, so absolute timings drop
+    with it while ratios taken in one run hold. ``str()`` is a line for the tables' notes."""
+
+    def __enter__(self):
+        self._t0 = _cpu_ticks()
+        return self
+
+    def __exit__(self, *exc):
+        self._t1 = _cpu_ticks()
+
+    @property
+    def share(self) -> float | None:
+        if self._t0 is None or self._t1 is None:
+            return None
+        total = self._t1[2] - self._t0[2]
+        return (self._t1[1] - self._t0[1]) / total if total > 0 else None
+
+    def __str__(self) -> str:
+        s = self.share
+        if s is None:
+            return "(hypervisor steal: not measured on this system)"
+        return f"(hypervisor steal while measuring: {100 * s:.0f} % of the CPU time)"

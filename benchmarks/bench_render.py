@@ -73,10 +73,10 @@ def _pass_breakdown(width, height, scene, n_frames=40):
     r = R.Renderer(width, height)
     rip = R.Ripples(seed=0)
     ctx = r.ctx
-    names = ("inputs", "ripples", "opaque (floor blit + bodies)", "water", "readback")
+    names = ("inputs", "opaque (floor blit + bodies)", "ripples", "water", "readback")
     wall = {n: [] for n in names}
     cpu = {n: [] for n in names}
-    out = np.empty((height, width, 3), np.uint8)
+    out = np.empty((height, width, 4), np.uint8)
     try:
         for k in range(n_frames + 2):
             b = dict(scene["bodies"])
@@ -95,14 +95,14 @@ def _pass_breakdown(width, height, scene, n_frames=40):
             bb = check_bodies(b)
             cam = Camera.resolve("three_quarter", r.bounds, width / height)
             mark()
-            parts = r._ripple_pass(rip, bb, v, scene["waves"], t)
-            mark()
             r._camera_uniforms(cam, True)
             r._opaque_pass(bb)
             mark()
+            parts = r._ripple_pass(rip, bb, v, scene["waves"], t)
+            mark()
             r._water_pass(v, scene["waves"], t, bb, cam, parts)
             mark()
-            r._final_fbo.read_into(out, components=3, alignment=1)
+            r._present_fbo.read_into(out, components=4, alignment=1)  # as render() does
             mark()
             if k < 2:  # warm: shader variants compile on first use
                 continue
@@ -139,11 +139,14 @@ def _pyvista_case(width, height, scene, n_frames):
 
 
 def main() -> None:
+    from _timing import Steal
+
     from jaxwater import render as R
 
     pool = R.example_scene()
     big = R.example_scene(size=(25.5, 25.5), spacing=0.1, seconds=1.0)
     assert big["mesh"].shape == (256, 256)
+    steal = Steal().__enter__()
     rows = [
         (
             "paper pool 31x41, 3 bodies, all passes",
@@ -154,6 +157,7 @@ def main() -> None:
         ("256x256 mesh, 3 bodies, all passes", "1280x720", *_renderer_case(1280, 720, big, 10)),
         ("256x256 mesh, pyvista screenshot", "1280x720", *_pyvista_case(1280, 720, big, 3)),
     ]
+    steal.__exit__()
     import moderngl
 
     ctx = moderngl.create_standalone_context(backend="egl")
@@ -174,6 +178,7 @@ def main() -> None:
             f"| {1000 * main:.1f} | {idle:.0f} |"
         )
     print(f"\n(load average while measuring: {os.getloadavg()[0]:.1f} on {cores} cores)")
+    print(steal)
     passes = _pass_breakdown(1280, 720, pool)
     print("\n#### Per pass, paper pool at 1280x720 (glFinish after each pass; medians)\n")
     print("| pass | wall ms | CPU ms, all threads |")

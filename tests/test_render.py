@@ -31,10 +31,11 @@ def renderer():
     r.release()
 
 
-def _frame(renderer, spring=20.0, camera="three_quarter", **kw):
+def _frame(renderer, spring=20.0, camera="three_quarter", bodies_off=False, **kw):
     s = R.example_scene(spring=spring)
+    bodies = None if bodies_off else s["bodies"]
     return renderer.render(
-        s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"], camera=camera, **kw
+        s["vertices"], s["mesh"], s["t"], s["waves"], bodies, camera=camera, **kw
     )
 
 
@@ -281,6 +282,28 @@ def test_small_frames_skip_the_variant_sort_with_the_same_pixels(renderer, camer
     assert calls
     for a, b in zip(unsorted, sorted_, strict=True):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("camera", ["three_quarter", "top"])
+def test_culling_the_bodies_back_faces_leaves_the_pixels_unchanged(renderer, camera):
+    # bodies are drawn with back faces culled; render() draws upside down (winding mirrored),
+    # draw() does not, and test_draw_into_a_given_framebuffer_matches_render covers that side
+    culled = _frame(renderer, camera=camera)
+    renderer._cull_bodies = False
+    try:
+        full = _frame(renderer, camera=camera)
+    finally:
+        renderer._cull_bodies = True
+    assert np.array_equal(culled, full)
+    assert not np.array_equal(culled, _frame(renderer, camera=camera, bodies_off=True))
+
+
+def test_render_returns_rgb_rows_top_first_without_a_copy(renderer):
+    img = _frame(renderer)
+    assert img.shape == (H, W, 3) and img.dtype == np.uint8
+    # a view of the RGBA readback: the alpha dropped, no per-pixel repacking
+    assert img.base is not None and img.base.shape == (H, W, 4)
+    assert np.all(img.base[..., 3] == 255)
 
 
 def test_waves_move_the_rendered_surface(renderer):

@@ -318,6 +318,7 @@ class Renderer:
         self.ripple_resolution = _check_size("ripple_resolution", ripple_resolution)
         self._own_ctx = ctx is None
         self.ctx = create_context() if ctx is None else ctx
+        self._cull_bodies = True
         self._mesa = "Mesa" in str(self.ctx.info.get("GL_VERSION", ""))  # see _gl_blit
         limit = min(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", MAX_SIZE), MAX_SIZE)
         if self.width > limit or self.height > limit:
@@ -664,6 +665,7 @@ class Renderer:
         proj = cam.projection_matrix(self.width / self.height)
         if flip:  # rows come back top first from `read`, so no copy to flip the image
             proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ proj
+        self._flip = flip
         vp = _mat(proj @ view)
         self._view_proj = vp
         for prog in (self._p_floor, self._p_body, self._p_water):
@@ -673,8 +675,10 @@ class Renderer:
             prog["eye"].value = cam.eye
             prog["view_forward"].value = tuple(cam.forward)
             prog["ortho"].value = int(cam.ortho)
-        self._p_water["near"].value = cam.near
-        self._p_water["far"].value = cam.far
+        n, f = float(cam.near), float(cam.far)
+        # the depth buffer's d in [0, 1] to eye depth (see eye_depth in water.frag.glsl)
+        to_eye = (n, f - n) if cam.ortho else (n * f / (f - n), f / (f - n))
+        self._p_water["depth_to_eye"].value = to_eye
         self._p_water["viewport"].value = (float(self.width), float(self.height))
         self._p_water["screen_flip"].value = -1.0 if flip else 1.0
 
@@ -698,6 +702,11 @@ class Renderer:
         ctx.depth_func = "<"
         if bodies is None:
             return
+        # the body meshes are closed and wound counter-clockwise seen from outside; a frame
+        # rendered upside down (for a top-row-first readback) mirrors the winding
+        if self._cull_bodies:  # (off only in the test that checks it changes no pixel)
+            ctx.enable(moderngl.CULL_FACE)
+            ctx.front_face = "cw" if self._flip else "ccw"
         sel = bodies["active"]
         for kind, (vao, inst, *_rest) in self._body.items():
             m = sel & (bodies["kind"] == kind)
@@ -714,6 +723,7 @@ class Renderer:
                 inst.orphan(2 * data.nbytes)
             inst.write(data.tobytes())
             vao.render(moderngl.TRIANGLES, instances=k)
+        ctx.disable(moderngl.CULL_FACE)
 
     def _water_heights(self, v, waves, t) -> np.ndarray:
         """(V, 3) float64 water positions as the vertex shader draws them (waves added)."""
@@ -815,9 +825,12 @@ class Renderer:
         v, t = self._inputs(vertices, mesh, waves, t)
         b = check_bodies(bodies)
         cam = Camera.resolve(camera, self.bounds, self.width / self.height)
-        parts = self._ripple_pass(ripples, b, v, waves, t)
         self._camera_uniforms(cam, flip)
         self._opaque_pass(b)
+        # the ripple pass binds another framebuffer, which sends the opaque pass to the
+        # rasteriser's threads (llvmpipe); its CPU work and the water's triangle sort then run
+        # beside them, and the water pass's copy of the opaque scene waits for them
+        parts = self._ripple_pass(ripples, b, v, waves, t)
         self._water_pass(v, waves, t, b, cam, parts)
 
     # ---- public ---------------------------------------------------------------------------
@@ -834,6 +847,9 @@ class Renderer:
     ) -> np.ndarray:
         """One frame as an (height, width, 3) uint8 RGB array, top row first.
 
+        The array is a view of the RGBA readback with the alpha left out (no copy); use
+        ``np.ascontiguousarray`` where a library needs packed RGB rows.
+
         Args:
             vertices: (V, 3) deformed water positions (rest + displacement, world units),
                 WITHOUT waves: the shader adds the wave sum at each vertex's (x, z) and t.
@@ -845,9 +861,11 @@ class Renderer:
             ripples: a `Ripples` to update with these bodies at t and draw, or None.
         """
         self._frame(True, vertices, mesh, t, waves, bodies, camera, ripples)
-        out = np.empty((self.height, self.width, 3), np.uint8)
-        self._final_fbo.read_into(out, components=3, alignment=1)
-        return out
+        # read as RGBA and drop the alpha in a view: Mesa packs RGBA rows with a copy, RGB ones
+        # pixel by pixel (0.4 against 1.5 ms at 1280x720)
+        rgba = np.empty((self.height, self.width, 4), np.uint8)
+        self._present_fbo.read_into(rgba, components=4, alignment=1)
+        return rgba[..., :3]
 
     @_current
     def draw(

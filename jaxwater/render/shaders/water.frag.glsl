@@ -17,8 +17,7 @@ uniform sampler2D scene_depth;
 uniform sampler2D foam_noise;   // r: gradient noise in [0, 1]
 uniform sampler2D ripple_tex;
 uniform vec2 viewport;
-uniform float near;
-uniform float far;
+uniform vec2 depth_to_eye;  // (a, b): eye depth = a + b d (ORTHO), a / (b - d) (perspective)
 
 uniform vec3 shallow_color;
 uniform vec3 deep_color;
@@ -39,10 +38,10 @@ out vec4 frag;
 
 float eye_depth(float d) {
 #if ORTHO
-    return near + d * (far - near);
+    return depth_to_eye.x + d * depth_to_eye.y;
 #else
-    float z = d * 2.0 - 1.0;
-    return 2.0 * near * far / (far + near - z * (far - near));
+    // 2 n f / (f + n - (2 d - 1)(f - n)), with the constants folded on the CPU
+    return depth_to_eye.x / (depth_to_eye.y - d);
 #endif
 }
 
