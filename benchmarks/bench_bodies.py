@@ -13,7 +13,7 @@ import time
 
 import jax
 import numpy as np
-from _timing import REPEATS, median_time
+from _timing import REPEATS, Steal, median_time
 
 import jaxwater as jw
 from jaxwater import bodies as B
@@ -104,6 +104,7 @@ def main() -> list[dict]:
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     rows = []
+    steal = Steal().__enter__()
     base, comp = water_only(6)
     cases = [
         ("water only (jaxwater.rollout)", 0, 6, base, comp, None),
@@ -121,6 +122,7 @@ def main() -> list[dict]:
         ) + 1
         sps, c = scene_case(scene)
         cases.append((name, scene.n_bodies, k, sps, c, kernels_per_step(scene)))
+    steal.__exit__()
     for name, n, k, sps, c, kern in cases:
         ks = "" if kern is None else str(kern)
         print(
@@ -138,6 +140,7 @@ def main() -> list[dict]:
                 "kernels": kern,
             }
         )
+    print(f"\n{steal}")
     return rows
 
 

@@ -76,9 +76,11 @@ def summarise(d: dict) -> dict:
 
 
 def main(seconds: float = SECONDS) -> None:
+    from _timing import Steal
+
     rows = []
     load0 = os.getloadavg()[0]
-    with xvfb(1280, 720) as display:
+    with xvfb(1280, 720) as display, Steal() as steal:
         for size, scale in CASES:
             rows.append((size, scale, summarise(run_play(display, size, scale, seconds))))
     print("\n### jaxwater play: frames per second under Xvfb (paper pool, physics + rendering)\n")
@@ -113,6 +115,7 @@ def main(seconds: float = SECONDS) -> None:
         f" after, on {os.cpu_count()} cores: on a shared machine the absolute numbers move with"
         " it; the ratios within one run are the comparable figures."
     )
+    print(steal)
 
 
 if __name__ == "__main__":

@@ -364,6 +364,37 @@ def test_enable_compilation_cache(tmp_path):
         _cache_off()
 
 
+def test_one_cache_folder_for_play_and_fit(tmp_path, monkeypatch):
+    from jaxwater.fit import _cache
+    from jaxwater.play import _app
+
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    monkeypatch.delenv("JAXWATER_CACHE_DIR", raising=False)
+    old = jax.config.jax_compilation_cache_dir
+    try:
+        jax.config.update("jax_compilation_cache_dir", None)
+        monkeypatch.setenv("JAXWATER_CACHE", str(tmp_path / "one"))
+        assert _cache.default_cache_dir() == tmp_path / "one"
+        assert _app.enable_compile_cache() == str(tmp_path / "one")
+        jax.config.update("jax_compilation_cache_dir", None)
+        assert _cache.enable_compilation_cache() == tmp_path / "one"
+        # the older name still works where the new one is not set
+        monkeypatch.delenv("JAXWATER_CACHE")
+        monkeypatch.setenv("JAXWATER_CACHE_DIR", str(tmp_path / "old"))
+        assert _cache.default_cache_dir() == tmp_path / "old"
+        # off: neither turns a cache on
+        jax.config.update("jax_compilation_cache_dir", None)
+        monkeypatch.setenv("JAXWATER_CACHE", "off")
+        assert _cache.enable_compilation_cache() is None
+        assert _app.enable_compile_cache() is None
+        assert jax.config.jax_compilation_cache_dir is None
+        # an explicit path is the caller's choice, off or not
+        assert _cache.enable_compilation_cache(tmp_path / "x") == tmp_path / "x"
+    finally:
+        jax.config.update("jax_compilation_cache_dir", old)
+        _cache_off()
+
+
 def _cache_off():
     from jaxwater.fit import _cache
 

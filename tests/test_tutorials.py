@@ -87,7 +87,7 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
 
     monkeypatch.setenv("JAXWATER_SMOKE", "1")
     # Notebooks that keep compiled programs on disk (06) keep them here, not in ~/.cache.
-    monkeypatch.setenv("JAXWATER_CACHE_DIR", str(tmp_path / "jax-cache"))
+    monkeypatch.setenv("JAXWATER_CACHE", str(tmp_path / "jax-cache"))
     monkeypatch.setenv("JAXWATER_PYVISTA_BACKEND", "static")
     monkeypatch.delenv("MPLBACKEND", raising=False)  # the kernel's inline backend
     monkeypatch.delenv("DISPLAY", raising=False)  # headless, like CI: EGL only

@@ -21,35 +21,48 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cached_jit", "default_cache_dir", "enable_compilation_cache"]
+__all__ = ["cache_disabled", "cached_jit", "default_cache_dir", "enable_compilation_cache"]
 
 _ENABLED: Path | None = None
 _LOADED: dict[str, Callable] = {}  # key -> jitted call of the exported program
 STATS = {"exported": 0, "loaded": 0, "traced": 0}  # this process's counts (for tests)
 
 
+def cache_disabled() -> bool:
+    """True when the user turned jaxwater's on-disk caches off (``JAXWATER_CACHE=off``)."""
+    return os.environ.get("JAXWATER_CACHE", "").strip().lower() == "off"
+
+
 def default_cache_dir() -> Path:
-    """``$JAXWATER_CACHE_DIR``, else ``$XDG_CACHE_HOME/jaxwater/jax``, else ``~/.cache/...``."""
-    env = os.environ.get("JAXWATER_CACHE_DIR")
-    if env:
-        return Path(env)
+    """jaxwater's one cache folder, shared by `jaxwater play` and the fits:
+    ``$JAXWATER_CACHE`` (a folder; ``off`` turns the caches off), else ``$JAXWATER_CACHE_DIR``
+    (its older name, still read), else ``$XDG_CACHE_HOME/jaxwater/jax``, else
+    ``~/.cache/jaxwater/jax``."""
+    for name in ("JAXWATER_CACHE", "JAXWATER_CACHE_DIR"):
+        env = os.environ.get(name, "").strip()
+        if env and env.lower() != "off":
+            return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "jaxwater" / "jax"
 
 
-def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path:
+def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
     """Turn on JAX's persistent compilation cache (every compiled program is kept) and the
     cache of the fit's exported programs (in ``<path>/exported``).
 
     Args:
-        path: the cache folder; default `default_cache_dir()` (per user).
+        path: the cache folder; default `default_cache_dir()` (per user). Without a path,
+            ``JAXWATER_CACHE=off`` leaves the caches off and returns None.
 
     Returns:
-        The folder used. Calling again with another path moves the cache there.
+        The folder used (None when turned off). Calling again with another path moves the
+        cache there.
     """
     global _ENABLED
     import jax
 
+    if path is None and cache_disabled():
+        return None
     folder = Path(path) if path is not None else default_cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(folder))

@@ -56,20 +56,20 @@ def enable_compile_cache() -> str | None:
     """Keep compiled physics on disk between launches (JAX's persistent compilation cache).
 
     The scene step takes tens of seconds to compile on a small CPU; with the cache a second
-    `jaxwater play` starts in a few seconds. The folder is $JAXWATER_CACHE (``off`` disables
-    it), else $XDG_CACHE_HOME/jaxwater/jax, else ~/.cache/jaxwater/jax. A cache the user set
-    up for JAX (``JAX_COMPILATION_CACHE_DIR``) is left alone. Returns the folder or None.
+    `jaxwater play` starts in a few seconds. The folder is the one the fits use
+    (`jaxwater.fit._cache.default_cache_dir`): $JAXWATER_CACHE (``off`` disables it), else
+    $XDG_CACHE_HOME/jaxwater/jax, else ~/.cache/jaxwater/jax. A cache the user set up for
+    JAX (``JAX_COMPILATION_CACHE_DIR``) is left alone. Returns the folder or None.
     """
     import jax
 
+    from jaxwater.fit._cache import cache_disabled, default_cache_dir
+
     if os.environ.get("JAX_COMPILATION_CACHE_DIR") or jax.config.jax_compilation_cache_dir:
         return jax.config.jax_compilation_cache_dir
-    where = os.environ.get("JAXWATER_CACHE")
-    if where == "off":
+    if cache_disabled():
         return None
-    if not where:
-        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-        where = os.path.join(base, "jaxwater", "jax")
+    where = str(default_cache_dir())
     try:
         os.makedirs(where, exist_ok=True)
     except OSError:
