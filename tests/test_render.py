@@ -325,34 +325,39 @@ def test_draw_into_a_given_framebuffer_matches_render(renderer):
     assert np.abs(drawn[::-1].astype(int) - img).max() <= 2
 
 
-def test_draw_into_a_larger_framebuffer_stretches_the_frame(renderer, monkeypatch):
+def test_draw_into_a_larger_framebuffer_stretches_the_frame(renderer):
     # Dynamic resolution (jaxwater.play): a framebuffer twice the renderer's size gets the
-    # frame stretched over all of it, by a linear-filtered glBlitFramebuffer where the GL
-    # library has one, else by a shader pass; both give the same pixels (but for the edge rows).
-    from jaxwater.render import _renderer as RR
-
+    # frame stretched over all of it by a linear-filtered full-screen pass.
     s = R.example_scene()
-    img = renderer.render(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"])
+    img = renderer.render(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"]).astype(int)
     fbo = renderer.ctx.simple_framebuffer((2 * W, 2 * H))
-
-    def drawn():
-        fbo.use()
-        fbo.clear(0.0, 0.0, 0.0, 1.0)
-        renderer.draw(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"], framebuffer=fbo)
-        a = np.frombuffer(fbo.read(components=3, alignment=1), np.uint8)
-        return a.reshape(2 * H, 2 * W, 3)[::-1].astype(int)
-
-    assert renderer._mesa and RR._gl_blit() is not None  # Mesa's libglvnd has it
-    blit = drawn()
-    monkeypatch.setattr(RR, "_gl_blit", lambda: None)
-    shader = drawn()
+    fbo.use()
+    fbo.clear(0.0, 0.0, 0.0, 1.0)
+    renderer.draw(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"], framebuffer=fbo)
+    a = np.frombuffer(fbo.read(components=3, alignment=1), np.uint8)
+    stretched = a.reshape(2 * H, 2 * W, 3)[::-1].astype(int)
     fbo.release()
-    # the same pixels inside; on the outermost rows the two clamp the filter differently
-    assert np.abs(blit - shader)[1:-1, 1:-1].max() <= 1
-    assert np.abs(blit - shader).mean() < 0.05
-    # every 2 x 2 block of the stretched frame averages to about its source pixel
-    blocks = blit.reshape(H, 2, W, 2, 3).mean(axis=(1, 3))
-    assert np.abs(blocks - img)[2:-2, 2:-2].mean() < 6.0
+    # every pixel written (no black border: the whole target is covered)
+    assert stretched.sum(-1).min() > 0
+
+    # linear filtering at 2x: output pixel (2i + 1/2 + 1/2) samples source (i + 1/4) and
+    # (i + 3/4) of the way between neighbours, i.e. 3/4 of its own source pixel + 1/4 of the
+    # next one on each axis; check that against NumPy inside the edges
+    def lerp(x, axis):
+        lo = np.concatenate([x.take([0], axis), x], axis).take(range(x.shape[axis]), axis)
+        hi = np.concatenate([x, x.take([-1], axis)], axis).take(range(1, x.shape[axis] + 1), axis)
+        out = np.empty(x.shape[:axis] + (2 * x.shape[axis],) + x.shape[axis + 1 :])
+        idx = [slice(None)] * x.ndim
+        idx[axis] = slice(0, None, 2)
+        out[tuple(idx)] = 0.75 * x + 0.25 * lo
+        idx[axis] = slice(1, None, 2)
+        out[tuple(idx)] = 0.75 * x + 0.25 * hi
+        return out
+
+    expect = lerp(lerp(img.astype(float), 0), 1)
+    assert np.abs(stretched - expect)[2:-2, 2:-2].max() <= 2
+    # and it is not a same-size copy
+    assert not np.array_equal(stretched[:H, :W], img)
 
 
 def test_existing_context_is_used(renderer):

@@ -221,36 +221,6 @@ class _Variants:
 # everywhere is 0.6 ms faster per frame, at 1280x720 the sort saves 2.5 ms.
 _CULL_MIN_PIXELS = 640 * 360
 
-_GL_READ_FRAMEBUFFER, _GL_DRAW_FRAMEBUFFER = 0x8CA8, 0x8CA9
-_GL_COLOR_BUFFER_BIT, _GL_LINEAR = 0x4000, 0x2601
-
-
-@functools.lru_cache(maxsize=1)
-def _gl_blit():
-    """(glBindFramebuffer, glBlitFramebuffer) from the system's GL dispatch library
-    (libglvnd's libOpenGL, which serves the current context of any API: EGL or GLX), or
-    None where it cannot be loaded (then `Renderer.draw` stretches with a shader pass).
-    Used on Mesa only (where it is tested: the renderer checks GL_VERSION): on a GPU the
-    shader pass costs nothing, and another vendor's library may not dispatch to moderngl's
-    context."""
-    import ctypes
-    import ctypes.util
-
-    for name in (ctypes.util.find_library("OpenGL"), "libOpenGL.so.0", "libGL.so.1"):
-        if not name:
-            continue
-        try:
-            lib = ctypes.CDLL(name)
-            bind, blit = lib.glBindFramebuffer, lib.glBlitFramebuffer
-        except (OSError, AttributeError):
-            continue
-        bind.argtypes = [ctypes.c_uint, ctypes.c_uint]
-        bind.restype = None
-        blit.argtypes = [ctypes.c_int] * 8 + [ctypes.c_uint, ctypes.c_uint]
-        blit.restype = None
-        return bind, blit
-    return None
-
 
 def _check_size(name: str, v) -> int:
     if isinstance(v, bool) or not isinstance(v, int | np.integer):
@@ -319,7 +289,6 @@ class Renderer:
         self._own_ctx = ctx is None
         self.ctx = create_context() if ctx is None else ctx
         self._cull_bodies = True
-        self._mesa = "Mesa" in str(self.ctx.info.get("GL_VERSION", ""))  # see _gl_blit
         limit = min(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", MAX_SIZE), MAX_SIZE)
         if self.width > limit or self.height > limit:
             raise ValueError(
@@ -893,18 +862,10 @@ class Renderer:
             # a blit is a copy on llvmpipe; the full-screen shader pass cost ~5 ms of CPU
             self.ctx.copy_framebuffer(target, self._present_fbo)
             return
-        gl = _gl_blit() if self._mesa else None
-        if gl is not None:
-            # another size (dynamic resolution): a linear-filtered blit stretches the frame;
-            # llvmpipe does it in ~1 ms at 1280x720 against ~4.5 ms for the shader pass
-            # below, with the same pixels (moderngl's copy_framebuffer does not scale)
-            bind, blit = gl
-            bind(_GL_READ_FRAMEBUFFER, self._present_fbo.glo)
-            bind(_GL_DRAW_FRAMEBUFFER, target.glo)
-            tw, th = target.size
-            blit(0, 0, self.width, self.height, 0, 0, tw, th, _GL_COLOR_BUFFER_BIT, _GL_LINEAR)
-            target.use()  # moderngl's own binding again
-            return
+        # another size (dynamic resolution): a full-screen pass samples the frame with linear
+        # filtering. (A scaled glBlitFramebuffer gives the same pixels but is no faster on
+        # llvmpipe: both ~5-6 ms from 320x180 to 1280x720, the blit up to 2 ms slower from
+        # larger frames, in one interleaved run.)
         self.ctx.viewport = (0, 0, *target.size)  # all of the target, not our size
         self.ctx.disable(moderngl.DEPTH_TEST)
         self._frame_color.use(0)
