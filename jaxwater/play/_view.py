@@ -108,7 +108,7 @@ class View:
         phys = g.physics
         scale = self.controller.scale
         renderer = self._renderer(scale)
-        # below scale 1 the renderer stretches its frame over the window (a linear blit)
+        # below scale 1 the renderer stretches its frame over the window (linear filtering)
         renderer.draw(
             f["vertices"],
             mesh=phys.mesh,
