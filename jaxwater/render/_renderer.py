@@ -289,6 +289,7 @@ class Renderer:
         self._own_ctx = ctx is None
         self.ctx = create_context() if ctx is None else ctx
         self._cull_bodies = True
+        self._flip = True  # set per frame by _camera_uniforms (render: True, draw: False)
         limit = min(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", MAX_SIZE), MAX_SIZE)
         if self.width > limit or self.height > limit:
             raise ValueError(
