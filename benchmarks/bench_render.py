@@ -10,6 +10,7 @@ frame split into its passes. Medians over repeats; CPU ms per frame counts all t
 
 from __future__ import annotations
 
+import itertools
 import os
 import resource
 import time
@@ -65,10 +66,9 @@ def _renderer_case(width, height, scene, n_frames):
 
 def _pass_breakdown(width, height, scene, n_frames=40):
     """Median wall and CPU ms of each pass of `Renderer.render` (glFinish after each, so
-    a pass's rasterising is counted in it; the sum is a little over a plain frame's time)."""
+    a pass's rasterising is counted in it; the sum is a little over a plain frame's time).
+    The renderer calls the mark itself at the end of each pass (`Renderer._pass_mark`)."""
     from jaxwater import render as R
-    from jaxwater.render._bodies import check_bodies
-    from jaxwater.render._camera import Camera
 
     r = R.Renderer(width, height)
     rip = R.Ripples(seed=0)
@@ -76,39 +76,29 @@ def _pass_breakdown(width, height, scene, n_frames=40):
     names = ("inputs", "opaque (floor blit + bodies)", "ripples", "water", "readback")
     wall = {n: [] for n in names}
     cpu = {n: [] for n in names}
-    out = np.empty((height, width, 4), np.uint8)
+    marks = []
+
+    def mark(name):
+        ctx.finish()
+        marks.append((name, time.perf_counter(), _cpu()))
+
     try:
         for k in range(n_frames + 2):
             b = dict(scene["bodies"])
             b["position"] = scene["bodies"]["position"] + np.array([0.02 * k, 0, 0], np.float32)
             t = scene["t"] + 0.02 * k
+            r._pass_mark = None
             ctx.__enter__()
-            marks = []
-
-            def mark(marks=marks):
-                ctx.finish()
-                marks.append((time.perf_counter(), _cpu()))
-
-            mark()
-
-            v, t = r._inputs(scene["vertices"], scene["mesh"], scene["waves"], t)
-            bb = check_bodies(b)
-            cam = Camera.resolve("three_quarter", r.bounds, width / height)
-            mark()
-            r._camera_uniforms(cam, True)
-            r._opaque_pass(bb)
-            mark()
-            parts = r._ripple_pass(rip, bb, v, scene["waves"], t)
-            mark()
-            r._water_pass(v, scene["waves"], t, bb, cam, parts)
-            mark()
-            r._present_fbo.read_into(out, components=4, alignment=1)  # as render() does
-            mark()
+            ctx.finish()
+            marks[:] = [("start", time.perf_counter(), _cpu())]
+            r._pass_mark = mark
+            r.render(scene["vertices"], scene["mesh"], t, scene["waves"], b, ripples=rip)
             if k < 2:  # warm: shader variants compile on first use
                 continue
-            for i, n in enumerate(names):
-                wall[n].append(marks[i + 1][0] - marks[i][0])
-                cpu[n].append(marks[i + 1][1] - marks[i][1])
+            assert tuple(m[0] for m in marks[1:]) == names, marks
+            for (_, w0, c0), (n, w1, c1) in itertools.pairwise(marks):
+                wall[n].append(w1 - w0)
+                cpu[n].append(c1 - c0)
     finally:
         r.release()
     return [(n, float(np.median(wall[n])), float(np.median(cpu[n]))) for n in names]

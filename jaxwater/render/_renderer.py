@@ -289,6 +289,8 @@ class Renderer:
         self._own_ctx = ctx is None
         self.ctx = create_context() if ctx is None else ctx
         self._cull_bodies = True
+        # None, or a callable given each pass's name as the pass is issued (for timing)
+        self._pass_mark = None
         self._flip = True  # set per frame by _camera_uniforms (render: True, draw: False)
         limit = min(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", MAX_SIZE), MAX_SIZE)
         if self.width > limit or self.height > limit:
@@ -792,16 +794,25 @@ class Renderer:
             vao.render(moderngl.TRIANGLES, vertices=count, first=first)
 
     def _frame(self, flip, vertices, mesh, t, waves, bodies, camera, ripples):
+        mark = self._pass_mark  # benchmarks/bench_render.py times the passes with it
         v, t = self._inputs(vertices, mesh, waves, t)
         b = check_bodies(bodies)
         cam = Camera.resolve(camera, self.bounds, self.width / self.height)
+        if mark:
+            mark("inputs")
         self._camera_uniforms(cam, flip)
         self._opaque_pass(b)
+        if mark:
+            mark("opaque (floor blit + bodies)")
         # the ripple pass binds another framebuffer, which sends the opaque pass to the
         # rasteriser's threads (llvmpipe); its CPU work and the water's triangle sort then run
         # beside them, and the water pass's copy of the opaque scene waits for them
         parts = self._ripple_pass(ripples, b, v, waves, t)
+        if mark:
+            mark("ripples")
         self._water_pass(v, waves, t, b, cam, parts)
+        if mark:
+            mark("water")
 
     # ---- public ---------------------------------------------------------------------------
     @_current
@@ -835,6 +846,8 @@ class Renderer:
         # pixel by pixel (0.4 against 1.5 ms at 1280x720)
         rgba = np.empty((self.height, self.width, 4), np.uint8)
         self._present_fbo.read_into(rgba, components=4, alignment=1)
+        if self._pass_mark:
+            self._pass_mark("readback")
         return rgba[..., :3]
 
     @_current
