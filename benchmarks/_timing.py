@@ -20,16 +20,14 @@ def median_time(fn, repeats: int = REPEATS) -> float:
 
 
 def _cpu_ticks():
-    """(busy, steal, total) jiffies of all CPUs from /proc/stat, or None off Linux."""
+    """(steal, total) jiffies of all CPUs from /proc/stat, or None off Linux."""
     try:
         with open("/proc/stat") as f:
             fields = [int(x) for x in f.readline().split()[1:]]
     except (OSError, ValueError):
         return None
     steal = fields[7] if len(fields) > 7 else 0
-    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)
-    total = sum(fields[:8])
-    return total - idle - steal, steal, total
+    return steal, sum(fields[:8])
 
 
 class Steal:
@@ -49,8 +47,8 @@ class Steal:
     def share(self) -> float | None:
         if self._t0 is None or self._t1 is None:
             return None
-        total = self._t1[2] - self._t0[2]
-        return (self._t1[1] - self._t0[1]) / total if total > 0 else None
+        total = self._t1[1] - self._t0[1]
+        return (self._t1[0] - self._t0[0]) / total if total > 0 else None
 
     def __str__(self) -> str:
         s = self.share

@@ -104,25 +104,24 @@ def main() -> list[dict]:
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     rows = []
-    steal = Steal().__enter__()
-    base, comp = water_only(6)
-    cases = [
-        ("water only (jaxwater.rollout)", 0, 6, base, comp, None),
-    ]
-    for name, scene in [
-        ("paper pool, 3 bodies, paper mode", S.paper_pool(body="both")),
-        ("paper pool, 3 bodies, paper mode, 1 substep", S.paper_pool(body="both", substeps=1)),
-        ("paper pool, 3 bodies, contact mode", S.paper_pool(body="both", push_mode="contact")),
-        ("paper pool, 16 bodies, paper mode", sixteen_bodies()),
-    ]:
-        k = (
-            len(scene.bodies.push_slots)
-            if scene.push_mode == "paper"
-            else len(scene.bodies.sphere_slots)
-        ) + 1
-        sps, c = scene_case(scene)
-        cases.append((name, scene.n_bodies, k, sps, c, kernels_per_step(scene)))
-    steal.__exit__()
+    with Steal() as steal:
+        base, comp = water_only(6)
+        cases = [
+            ("water only (jaxwater.rollout)", 0, 6, base, comp, None),
+        ]
+        for name, scene in [
+            ("paper pool, 3 bodies, paper mode", S.paper_pool(body="both")),
+            ("paper pool, 3 bodies, paper mode, 1 substep", S.paper_pool(body="both", substeps=1)),
+            ("paper pool, 3 bodies, contact mode", S.paper_pool(body="both", push_mode="contact")),
+            ("paper pool, 16 bodies, paper mode", sixteen_bodies()),
+        ]:
+            k = (
+                len(scene.bodies.push_slots)
+                if scene.push_mode == "paper"
+                else len(scene.bodies.sphere_slots)
+            ) + 1
+            sps, c = scene_case(scene)
+            cases.append((name, scene.n_bodies, k, sps, c, kernels_per_step(scene)))
     for name, n, k, sps, c, kern in cases:
         ks = "" if kern is None else str(kern)
         print(

@@ -82,16 +82,15 @@ def _pass_breakdown(width, height, scene, n_frames=40):
         ctx.finish()
         marks.append((name, time.perf_counter(), _cpu()))
 
+    r._pass_mark = mark
     try:
         for k in range(n_frames + 2):
             b = dict(scene["bodies"])
             b["position"] = scene["bodies"]["position"] + np.array([0.02 * k, 0, 0], np.float32)
             t = scene["t"] + 0.02 * k
-            r._pass_mark = None
             ctx.__enter__()
             ctx.finish()
             marks[:] = [("start", time.perf_counter(), _cpu())]
-            r._pass_mark = mark
             r.render(scene["vertices"], scene["mesh"], t, scene["waves"], b, ripples=rip)
             if k < 2:  # warm: shader variants compile on first use
                 continue
@@ -136,18 +135,21 @@ def main() -> None:
     pool = R.example_scene()
     big = R.example_scene(size=(25.5, 25.5), spacing=0.1, seconds=1.0)
     assert big["mesh"].shape == (256, 256)
-    steal = Steal().__enter__()
-    rows = [
-        (
-            "paper pool 31x41, 3 bodies, all passes",
-            "1280x720",
-            *_renderer_case(1280, 720, pool, 20),
-        ),
-        ("paper pool 31x41, 3 bodies, all passes", "640x360", *_renderer_case(640, 360, pool, 30)),
-        ("256x256 mesh, 3 bodies, all passes", "1280x720", *_renderer_case(1280, 720, big, 10)),
-        ("256x256 mesh, pyvista screenshot", "1280x720", *_pyvista_case(1280, 720, big, 3)),
-    ]
-    steal.__exit__()
+    with Steal() as steal:
+        rows = [
+            (
+                "paper pool 31x41, 3 bodies, all passes",
+                "1280x720",
+                *_renderer_case(1280, 720, pool, 20),
+            ),
+            (
+                "paper pool 31x41, 3 bodies, all passes",
+                "640x360",
+                *_renderer_case(640, 360, pool, 30),
+            ),
+            ("256x256 mesh, 3 bodies, all passes", "1280x720", *_renderer_case(1280, 720, big, 10)),
+            ("256x256 mesh, pyvista screenshot", "1280x720", *_pyvista_case(1280, 720, big, 3)),
+        ]
     import moderngl
 
     ctx = moderngl.create_standalone_context(backend="egl")

@@ -488,7 +488,7 @@ class Renderer:
         self._tris = tris
         # rewritten every frame: the triangles sorted by shader variant (see _water_pass)
         self._water_ibo = ctx.buffer(tris.tobytes(), dynamic=True)
-        self._water_order = None  # None: the buffer holds the triangles in mesh order
+        self._water_sorted = False  # False: the buffer holds the triangles in mesh order
         self._capture_vao = ctx.vertex_array(self._p_capture, [])
         self._n_indices = tris.size
         self._n_vertices = nx * nz
@@ -715,9 +715,9 @@ class Renderer:
         instead: the same pixels (a variant only leaves out terms that are 0 there), and the
         sorting's CPU time (~1 ms) is more than the shading it saves at that size."""
         if self.width * self.height <= _CULL_MIN_PIXELS:
-            if self._water_order is not None:  # the index buffer holds a sorted order
+            if self._water_sorted:  # the index buffer holds a sorted order
                 self._water_ibo.write(np.ascontiguousarray(self._tris).tobytes())
-                self._water_order = None
+                self._water_sorted = False
             # without live rings the ripple layer may not have been cleared: no RIPPLES
             return [(True, parts is not None, 0, 3 * len(self._tris))]
         s = self.style
@@ -752,7 +752,7 @@ class Renderer:
         )
         order = np.argsort(cls, kind="stable")
         self._water_ibo.write(np.ascontiguousarray(self._tris[order]).tobytes())
-        self._water_order = order
+        self._water_sorted = True
         counts = np.bincount(cls, minlength=4)
         out, first = [], 0
         for c in range(4):
