@@ -313,6 +313,41 @@ def test_waves_move_the_rendered_surface(renderer):
     assert compare.ssim(a, b) < 0.97
 
 
+def test_kept_camera_and_wave_uniforms_follow_every_change():
+    # The renderer sets its camera and wave uniforms only when the camera (name, pool,
+    # flip) or the Waves object changes: a renderer that switches cameras, waves, meshes and
+    # render/draw between frames gives the frames a fresh renderer gives for each.
+    s = R.example_scene(spring=20.0)
+    other = jw.Waves([0.15], [0.5], [1.0], [2.0])  # another wave than the paper's
+    small = jw.grid_mesh((10.0, 12.0), 0.5)
+    flat = np.asarray(small.rest, np.float32)
+    cases = [
+        dict(camera="three_quarter", waves=s["waves"]),
+        dict(camera="top", waves=s["waves"]),
+        dict(camera="top", waves=other),
+        dict(camera="top", waves=None),
+        dict(camera="three_quarter", waves=other, vertices=flat, mesh=small),
+        dict(camera="three_quarter", waves=s["waves"]),
+    ]
+
+    def frame(r, case):
+        v, m = case.get("vertices", s["vertices"]), case.get("mesh", s["mesh"])
+        return r.render(v, m, s["t"], case["waves"], s["bodies"], camera=case["camera"])
+
+    with R.Renderer(W, H) as kept:
+        got = []
+        for case in cases:
+            got.append(frame(kept, case).copy())
+            fbo = kept.ctx.simple_framebuffer((W, H))
+            fbo.use()  # a draw (not flipped) between renders
+            kept.draw(s["vertices"], s["mesh"], s["t"], other, None, camera="top")
+            fbo.release()
+    for case, img in zip(cases, got, strict=True):
+        with R.Renderer(W, H) as fresh:
+            assert np.array_equal(img, frame(fresh, case)), case
+    assert not np.array_equal(got[0], got[1]) and not np.array_equal(got[1], got[2])
+
+
 def test_draw_into_a_given_framebuffer_matches_render(renderer):
     s = R.example_scene()
     img = renderer.render(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"])

@@ -292,6 +292,9 @@ class Renderer:
         # None, or a callable given each pass's name as the pass is issued (for timing)
         self._pass_mark = None
         self._flip = True  # set per frame by _camera_uniforms (render: True, draw: False)
+        self._camera_key = None  # (camera, flip) the programs' camera uniforms were set for
+        self._camera_named = None  # (name, pool, size) -> the Camera it resolved to
+        self._waves_seen = self._waves_arrs = self._waves_set = None
         limit = min(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", MAX_SIZE), MAX_SIZE)
         if self.width > limit or self.height > limit:
             raise ValueError(
@@ -566,20 +569,35 @@ class Renderer:
         self._set_waves(waves, t)
         return np.ascontiguousarray(v), t
 
+    def _wave_arrays(self, waves) -> dict[str, np.ndarray]:
+        """``waves.as_arrays()``, kept for the last Waves seen (a Waves holds immutable JAX
+        arrays, so the same object has the same components; a scene passes the same one
+        every frame, and its device-to-host copies were a measurable share of a frame)."""
+        if waves is None:
+            return {}
+        if waves is not self._waves_seen:
+            self._waves_seen, self._waves_arrs = waves, waves.as_arrays()
+        return self._waves_arrs
+
     def _set_waves(self, waves, t) -> None:
-        arrs = {} if waves is None else waves.as_arrays()
+        arrs = self._wave_arrays(waves)
         w = len(arrs.get("amplitude", ()))
         if w > _MAX_WAVES:
             raise ValueError(f"waves: at most {_MAX_WAVES} components; got {w}")
-        for prog in (self._p_water, self._p_capture):
-            prog["n_waves"].value = w
+        progs = (self._p_water, self._p_capture)
+        for prog in progs:
             prog["time"].value = t
+        if arrs is self._waves_set:  # the programs hold these components already
+            return
+        for prog in progs:
+            prog["n_waves"].value = w
             for name in ("amplitude", "kx", "kz", "omega", "phase"):
                 buf = np.zeros(_MAX_WAVES, np.float32)
                 if w:
                     buf[:w] = arrs[name]
                 if f"wave_{name}" in prog:
                     prog[f"wave_{name}"].write(buf.tobytes())
+        self._waves_set = arrs
 
     def _surface_under(self, v, waves, t, xz):
         """Water height under each body (nearest vertex + waves), for the ripples' contact test."""
@@ -590,7 +608,7 @@ class Renderer:
         p = v[ix * nz + iz]
         h = p[:, 1].astype(np.float64)
         if waves is not None:
-            a = waves.as_arrays()
+            a = self._wave_arrays(waves)
             arg = (
                 np.outer(p[:, 0], a["kx"])
                 + np.outer(p[:, 2], a["kz"])
@@ -632,12 +650,24 @@ class Renderer:
             self.ctx.disable(moderngl.BLEND)
         return parts if k else None  # no live rings: no triangle reads the layer
 
+    def _resolve_camera(self, camera) -> Camera:
+        """`Camera.resolve` for this frame's pool, kept while the name and pool stay."""
+        key = (camera, self.bounds, self.width, self.height)
+        if not isinstance(camera, str):
+            return Camera.resolve(camera, self.bounds, self.width / self.height)
+        if self._camera_named is None or self._camera_named[0] != key:
+            cam = Camera.resolve(camera, self.bounds, self.width / self.height)
+            self._camera_named = (key, cam)
+        return self._camera_named[1]
+
     def _camera_uniforms(self, cam: Camera, flip: bool):
+        self._flip = flip
+        if (cam, flip) == self._camera_key:  # the programs hold this camera's uniforms
+            return
         view = cam.view_matrix()
         proj = cam.projection_matrix(self.width / self.height)
         if flip:  # rows come back top first from `read`, so no copy to flip the image
             proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ proj
-        self._flip = flip
         vp = _mat(proj @ view)
         self._view_proj = vp
         for prog in (self._p_floor, self._p_body, self._p_water):
@@ -653,6 +683,7 @@ class Renderer:
         self._p_water["depth_to_eye"].value = to_eye
         self._p_water["viewport"].value = (float(self.width), float(self.height))
         self._p_water["screen_flip"].value = -1.0 if flip else 1.0
+        self._camera_key = (cam, flip)
 
     def _opaque_pass(self, bodies) -> None:
         import moderngl
@@ -701,7 +732,7 @@ class Renderer:
         """(V, 3) float64 water positions as the vertex shader draws them (waves added)."""
         p = v.astype(np.float64)
         if waves is not None:
-            a = waves.as_arrays()
+            a = self._wave_arrays(waves)
             if len(a["amplitude"]):
                 arg = np.outer(p[:, 0], a["kx"]) + np.outer(p[:, 2], a["kz"])
                 p[:, 1] += (a["amplitude"] * np.sin(arg + (a["omega"] * t + a["phase"]))).sum(-1)
@@ -797,7 +828,7 @@ class Renderer:
         mark = self._pass_mark  # benchmarks/bench_render.py times the passes with it
         v, t = self._inputs(vertices, mesh, waves, t)
         b = check_bodies(bodies)
-        cam = Camera.resolve(camera, self.bounds, self.width / self.height)
+        cam = self._resolve_camera(camera)
         if mark:
             mark("inputs")
         self._camera_uniforms(cam, flip)
