@@ -55,3 +55,57 @@ class Steal:
         if s is None:
             return "(hypervisor steal: not measured on this system)"
         return f"(hypervisor steal while measuring: {100 * s:.0f} % of the CPU time)"
+
+
+# The same fixed work in every process, timed by the process itself: plain Python (scalar
+# integer work) and float32 matrix products on one BLAS thread (wide SIMD, like llvmpipe's
+# and XLA's kernels).
+_JOBS = {
+    "scalar": "x = 0\nfor i in range(3_000_000): x += i * i",
+    "SIMD": "import numpy as np\na = np.ones((256, 256), np.float32)\nfor _ in range(300): a @ a",
+}
+_WRAP = "import time\nt0 = time.perf_counter()\n{job}\nprint(time.perf_counter() - t0)"
+
+
+def _spin_times(k: int, job: str) -> list[float]:
+    """Seconds each of ``k`` processes, started together, takes for the same job."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _WRAP.format(job=_JOBS[job])],
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for _ in range(k)
+    ]
+    return [float(p.communicate()[0]) for p in procs]
+
+
+def core_throughput(job: str = "SIMD", repeats: int = 3) -> tuple[int, float]:
+    """(cores, how many cores' worth of work the machine does with all of them busy).
+
+    One process per core runs the same job (timed by itself: no GIL, one BLAS thread); each
+    one's speed against the job run alone is summed. With idle, separate cores that is the
+    core count; cores shared with other guests or hyper-threads give less, and that, not
+    the core count, bounds work spread over threads (llvmpipe's rasteriser threads)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cores = max(1, cores or 1)
+    one = statistics.median(_spin_times(1, job)[0] for _ in range(repeats))
+    busy = statistics.median(sum(one / t for t in _spin_times(cores, job)) for _ in range(repeats))
+    return cores, busy
+
+
+def core_line() -> str:
+    """A note for the tables: the measured throughput of all cores busy at once."""
+    parts = []
+    for job in _JOBS:
+        cores, busy = core_throughput(job)
+        parts.append(f"{busy:.2f} ({job} work)")
+    return (
+        f"({cores} cores busy at once did the work of {' and '.join(parts)} cores, measured now "
+        "with one process per core)"
+    )

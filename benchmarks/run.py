@@ -18,6 +18,11 @@ ORDER = ["bench_water", "bench_bodies", "bench_fit", "bench_render", "bench_play
 def main(argv: list[str]) -> int:
     wanted = argv or [p.stem for p in sorted(HERE.glob("bench_*.py"))]
     wanted.sort(key=lambda n: ORDER.index(n) if n in ORDER else len(ORDER))
+    from _timing import core_line
+
+    # what the cores deliver with all of them busy (shared hosts and hyper-threads give less
+    # than their count), measured before and after the benchmarks
+    print(f"machine before: {core_line()}", flush=True)
     for name in wanted:
         spec = importlib.util.spec_from_file_location(name, HERE / f"{name}.py")
         mod = importlib.util.module_from_spec(spec)
@@ -25,6 +30,7 @@ def main(argv: list[str]) -> int:
         t0 = time.perf_counter()
         mod.main()
         print(f"\n({name}: {time.perf_counter() - t0:.0f} s)", flush=True)
+    print(f"\nmachine after: {core_line()}", flush=True)
     return 0
 
 
