@@ -61,10 +61,15 @@ class Steal:
 # integer work) and float32 matrix products on one BLAS thread (wide SIMD, like llvmpipe's
 # and XLA's kernels).
 _JOBS = {
-    "scalar": "x = 0\nfor i in range(3_000_000): x += i * i",
-    "SIMD": "import numpy as np\na = np.ones((256, 256), np.float32)\nfor _ in range(300): a @ a",
+    "scalar": "x = 0\nfor i in range(5_000_000): x += i * i",
+    "SIMD": "import numpy as np\na = np.ones((256, 256), np.float32)\nfor _ in range(800): a @ a",
 }
-_WRAP = "import time\nt0 = time.perf_counter()\n{job}\nprint(time.perf_counter() - t0)"
+# every process waits for the same wall-clock moment, so the jobs run side by side whatever
+# each process's start-up took (imports included)
+_WRAP = (
+    "import time\n{imports}\nwhile time.time() < {start}: time.sleep(0.001)\n"
+    "t0 = time.perf_counter()\n{job}\nprint(time.perf_counter() - t0)"
+)
 
 
 def _spin_times(k: int, job: str) -> list[float]:
@@ -73,9 +78,11 @@ def _spin_times(k: int, job: str) -> list[float]:
     import sys
 
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    imports = "import numpy as np" if "numpy" in _JOBS[job] else ""
+    code = _WRAP.format(imports=imports, start=time.time() + 0.6, job=_JOBS[job])
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", _WRAP.format(job=_JOBS[job])],
+            [sys.executable, "-c", code],
             stdout=subprocess.PIPE,
             text=True,
             env=env,

@@ -103,6 +103,43 @@ def _pass_breakdown(width, height, scene, n_frames=40):
     return [(n, float(np.median(wall[n])), float(np.median(cpu[n]))) for n in names]
 
 
+# One process rendering the paper pool at 1280x720 from a shared start moment; prints its
+# frames per second. Run side by side in k processes (`_side_by_side`).
+_PROCESS = """
+import time, numpy as np
+from jaxwater import render as R
+pool = R.example_scene()
+r = R.Renderer(1280, 720)
+rip = R.Ripples(seed=0)
+def frame(k):
+    b = dict(pool["bodies"])
+    b["position"] = pool["bodies"]["position"] + np.array([0.02 * (k % 50), 0, 0], np.float32)
+    r.render(pool["vertices"], pool["mesh"], pool["t"] + 0.02 * (k % 50), pool["waves"], b,
+             ripples=rip)
+frame(0); frame(1)
+while time.time() < {start}:
+    time.sleep(0.001)
+t0 = time.perf_counter()
+for k in range({n}):
+    frame(k)
+print({n} / (time.perf_counter() - t0))
+"""
+
+
+def _side_by_side(k: int, n_frames: int = 60) -> float:
+    """Frames per second of k renderer processes running at once, in total: whether the
+    machine has rendering throughput left that a parallel or pipelined renderer could use."""
+    import subprocess
+    import sys
+
+    code = _PROCESS.format(start=time.time() + 8.0, n=n_frames)  # after imports + warm-up
+    procs = [
+        subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+        for _ in range(k)
+    ]
+    return sum(float(p.communicate()[0].strip().splitlines()[-1]) for p in procs)
+
+
 def _pyvista_case(width, height, scene, n_frames):
     from jaxwater import viz
 
@@ -179,6 +216,19 @@ def main() -> None:
         print(f"| {name} | {1000 * w:.1f} | {1000 * c:.1f} |")
     tw, tc = sum(p[1] for p in passes), sum(p[2] for p in passes)
     print(f"| total | {1000 * tw:.1f} | {1000 * tc:.1f} |")
+    together = [(k, float(np.median([_side_by_side(k) for _ in range(2)]))) for k in (1, 2)]
+    print("\n#### Renderer processes side by side (paper pool, 1280x720, all passes)\n")
+    print("| processes | frames per second, all processes together |")
+    print("|---:|---:|")
+    for k, fps in together:
+        print(f"| {k} | {fps:.1f} |")
+    gain = together[1][1] / together[0][1]
+    print(
+        f"\nTwo renderer processes at once give {gain:.2f}x the frames per second of one "
+        "(same run). Near or below 1, one renderer already uses up what the machine can "
+        "rasterise, and only less work per frame raises its rate; well above 1, a renderer "
+        "that overlaps frames could gain."
+    )
     ratio = rows[3][2] / rows[2][2]
     print(
         f"\n256^2 mesh at 1280x720: jaxwater.render (all passes) is {ratio:.1f}x the frame rate"

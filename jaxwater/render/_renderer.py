@@ -220,6 +220,7 @@ class _Variants:
 # triangles (`Renderer._variant_ranges`); measured on llvmpipe: at 640x360 the full variant
 # everywhere is 0.6 ms faster per frame, at 1280x720 the sort saves 2.5 ms.
 _CULL_MIN_PIXELS = 640 * 360
+_NO_WAVES: dict = {}  # the wave arrays of waves=None (one object: the uniforms are kept for it)
 
 
 def _check_size(name: str, v) -> int:
@@ -574,7 +575,7 @@ class Renderer:
         arrays, so the same object has the same components; a scene passes the same one
         every frame, and its device-to-host copies were a measurable share of a frame)."""
         if waves is None:
-            return {}
+            return _NO_WAVES
         if waves is not self._waves_seen:
             self._waves_seen, self._waves_arrs = waves, waves.as_arrays()
         return self._waves_arrs
