@@ -214,17 +214,22 @@ def test_dynamic_resolution_steps_down_when_slow_and_back_when_fast():
     c = ScaleController("auto", target_fps=60.0, period=1.0)
     assert c.scale == 1.0
 
-    def second(fps):  # one decision period of frames at ``fps`` (+1 frame against rounding)
-        return sum(c.frame(1 / fps) for _ in range(int(fps) + 1))
+    def second(fps):  # frames at ``fps`` up to the end of one decision period
+        n, changed = c.decisions, 0
+        while c.decisions == n:
+            changed += c.frame(1 / fps)
+        return changed
 
-    assert second(20) == 1 and c.scale == SCALES[1]  # slow: one step down per second
-    for _ in range(3):
-        second(20)
-    assert c.scale == SCALES[4]
-    assert second(70) == 0 and c.scale == SCALES[4]  # inside the band (60..96 fps): stays
-    assert second(58) == 1 and c.scale == SCALES[5]  # just under the target: down
-    assert second(90) == 0 and c.scale == SCALES[5]
-    assert second(200) == 1 and c.scale == SCALES[4]  # fast: one step back up
+    # slow: straight to the step 20 fps asks for if all the time were per pixel,
+    # 1.0 * sqrt(20 / 60) = 0.577, rounded up to a step
+    assert second(20) == 1 and c.scale == 0.6
+    assert second(40) == 1 and c.scale == 0.5  # 0.6 * sqrt(40 / 60) = 0.49 -> 0.5
+    assert second(70) == 0 and c.scale == 0.5  # inside the band (60..96 fps): stays
+    assert second(58) == 1 and c.scale == 0.42  # just under the target: at least one step
+    assert second(90) == 0 and c.scale == 0.42
+    assert second(200) == 1 and c.scale == 0.5  # fast: one step back up
+    assert second(200) == 1 and c.scale == 0.6
+    assert second(12) == 1 and c.scale == 0.3  # 0.6 * sqrt(12 / 60) = 0.268 -> 0.3
     for _ in range(20 * 100):  # never below the smallest step
         c.frame(1 / 5)
     assert c.scale == SCALES[-1]

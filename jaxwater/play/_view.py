@@ -5,13 +5,14 @@ Below 1 a renderer of (scale x window) pixels draws into its own frame texture, 
 stretched over the window with bilinear filtering (the HUD is drawn on top at full
 resolution). With
 ``scale="auto"`` the scale follows the frame time, as games do on slow GPUs: every second the
-median frame time is compared with the target frame rate and the scale steps down (or back
+median frame time is compared with the target frame rate and the scale moves down (or back
 up), so a software rasteriser still gets a fluid window.
 """
 
 from __future__ import annotations
 
 import collections
+import math
 
 import moderngl
 import numpy as np
@@ -27,9 +28,14 @@ class ScaleController:
 
     Args:
         scale: a fixed scale in (0, 1], or "auto".
-        target_fps: the frame rate auto holds: it steps down when a period's median frame
-            rate is below the target and back up above 1.6 x target (the gap keeps it from
-            flickering between two steps: one step changes the pixels by about 1.4x).
+        target_fps: the frame rate auto holds. When a period's median frame rate is below
+            the target it moves down to the step that rate asks for if all of a frame's time
+            grew with its pixels (scale x sqrt(fps / target), rounded up to a step, at least
+            one step): part of a frame's time does not shrink with the pixels, so that step
+            is never lower than needed, and a window reaches its scale in a few periods
+            instead of one step per period. Above 1.6 x target it steps back up one step
+            (the gap keeps it from flickering between two steps: one step changes the pixels
+            by about 1.4x).
         period: seconds of frames between decisions.
     """
 
@@ -42,6 +48,7 @@ class ScaleController:
         self._times: collections.deque[float] = collections.deque(maxlen=600)
         self._elapsed = 0.0
         self.changes = 0
+        self.decisions = 0  # periods judged so far
 
     @property
     def scale(self) -> float:
@@ -58,9 +65,14 @@ class ScaleController:
         fps = 1.0 / max(float(np.median(self._times)), 1e-9)
         self._elapsed = 0.0
         self._times.clear()
+        self.decisions += 1
         old = self.index
         if fps < self.target_fps and self.index < len(SCALES) - 1:
-            self.index += 1
+            want = SCALES[self.index] * math.sqrt(fps / self.target_fps)
+            new = self.index + 1
+            while new < len(SCALES) - 1 and SCALES[new + 1] >= want:
+                new += 1
+            self.index = new
         elif fps > 1.6 * self.target_fps and self.index > 0:
             self.index -= 1
         if self.index != old:
