@@ -653,9 +653,9 @@ class Renderer:
 
     def _resolve_camera(self, camera) -> Camera:
         """`Camera.resolve` for this frame's pool, kept while the name and pool stay."""
-        key = (camera, self.bounds, self.width, self.height)
         if not isinstance(camera, str):
             return Camera.resolve(camera, self.bounds, self.width / self.height)
+        key = (camera, self.bounds, self.width, self.height)
         if self._camera_named is None or self._camera_named[0] != key:
             cam = Camera.resolve(camera, self.bounds, self.width / self.height)
             self._camera_named = (key, cam)
