@@ -64,32 +64,33 @@ _JOBS = {
     "scalar": "x = 0\nfor i in range(5_000_000): x += i * i",
     "SIMD": "import numpy as np\na = np.ones((256, 256), np.float32)\nfor _ in range(800): a @ a",
 }
-# every process waits for the same wall-clock moment, so the jobs run side by side whatever
-# each process's start-up took (imports included)
-_WRAP = (
-    "import time\n{imports}\nwhile time.time() < {start}: time.sleep(0.001)\n"
-    "t0 = time.perf_counter()\n{job}\nprint(time.perf_counter() - t0)"
-)
+_WRAP = "import time\nt0 = time.perf_counter()\n{job}\nprint(time.perf_counter() - t0)"
+
+
+def run_together(code: str, k: int, delay: float, env: dict | None = None) -> list[float]:
+    """Run ``code`` in ``k`` Python processes at once; each prints one number last.
+
+    ``code`` may hold ``{start}``: a wall-clock moment ``delay`` seconds from now that every
+    process waits for (after its imports and warm-up), so the timed parts run side by side
+    whatever each process's start-up took. Returns each process's last printed number."""
+    import subprocess
+    import sys
+
+    text = code.replace("{start}", repr(time.time() + delay))
+    procs = [
+        subprocess.Popen([sys.executable, "-c", text], stdout=subprocess.PIPE, text=True, env=env)
+        for _ in range(k)
+    ]
+    return [float(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
 
 
 def _spin_times(k: int, job: str) -> list[float]:
     """Seconds each of ``k`` processes, started together, takes for the same job."""
-    import subprocess
-    import sys
-
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    imports = "import numpy as np" if "numpy" in _JOBS[job] else ""
-    code = _WRAP.format(imports=imports, start=time.time() + 0.6, job=_JOBS[job])
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", code],
-            stdout=subprocess.PIPE,
-            text=True,
-            env=env,
-        )
-        for _ in range(k)
-    ]
-    return [float(p.communicate()[0]) for p in procs]
+    imports = "import numpy as np\n" if "numpy" in _JOBS[job] else ""
+    wait = "while time.time() < {start}: time.sleep(0.001)\n"
+    code = "import time\n" + imports + wait + _WRAP.format(job=_JOBS[job])
+    return run_together(code, k, delay=0.6, env=env)
 
 
 def core_throughput(job: str = "SIMD", repeats: int = 3) -> tuple[int, float]:

@@ -104,7 +104,7 @@ def _pass_breakdown(width, height, scene, n_frames=40):
 
 
 # One process rendering the paper pool at 1280x720 from a shared start moment; prints its
-# frames per second. Run side by side in k processes (`_side_by_side`).
+# frames per second over N frames. Run side by side in k processes (`_side_by_side`).
 _PROCESS = """
 import time, numpy as np
 from jaxwater import render as R
@@ -120,24 +120,19 @@ frame(0); frame(1)
 while time.time() < {start}:
     time.sleep(0.001)
 t0 = time.perf_counter()
-for k in range({n}):
+for k in range(N):
     frame(k)
-print({n} / (time.perf_counter() - t0))
+print(N / (time.perf_counter() - t0))
 """
 
 
 def _side_by_side(k: int, n_frames: int = 60) -> float:
     """Frames per second of k renderer processes running at once, in total: whether the
     machine has rendering throughput left that a parallel or pipelined renderer could use."""
-    import subprocess
-    import sys
+    from _timing import run_together
 
-    code = _PROCESS.format(start=time.time() + 8.0, n=n_frames)  # after imports + warm-up
-    procs = [
-        subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-        for _ in range(k)
-    ]
-    return sum(float(p.communicate()[0].strip().splitlines()[-1]) for p in procs)
+    code = f"N = {n_frames}\n" + _PROCESS
+    return sum(run_together(code, k, delay=8.0))  # the start: after imports and warm-up
 
 
 def _pyvista_case(width, height, scene, n_frames):
