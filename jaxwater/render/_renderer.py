@@ -294,7 +294,7 @@ class Renderer:
         self._pass_mark = None
         self._flip = True  # set per frame by _camera_uniforms (render: True, draw: False)
         self._camera_key = None  # (camera, flip) the programs' camera uniforms were set for
-        self._camera_named = None  # (name, pool, size) -> the Camera it resolved to
+        self._camera_named = None  # ((name, pool), the Camera it resolved to)
         self._waves_seen = self._waves_arrs = self._waves_set = None
         limit = min(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", MAX_SIZE), MAX_SIZE)
         if self.width > limit or self.height > limit:
@@ -655,7 +655,7 @@ class Renderer:
         """`Camera.resolve` for this frame's pool, kept while the name and pool stay."""
         if not isinstance(camera, str):
             return Camera.resolve(camera, self.bounds, self.width / self.height)
-        key = (camera, self.bounds, self.width, self.height)
+        key = (camera, self.bounds)  # (the frame size is the renderer's own, fixed)
         if self._camera_named is None or self._camera_named[0] != key:
             cam = Camera.resolve(camera, self.bounds, self.width / self.height)
             self._camera_named = (key, cam)
