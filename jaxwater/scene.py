@@ -44,6 +44,7 @@ import numpy as np
 from jax import lax
 from jaxtyping import Array, Float
 
+from . import _native
 from . import bodies as _b
 from ._mesh import Mesh, float_dtype, grid_mesh
 from ._water import (
@@ -645,8 +646,25 @@ def _substep(scene: Scene, pos_rows, vel_rows, ts, h, bs, ext, sinking):
 
 
 def _step(scene: Scene, rest, carry, ctrl):
-    """One scene step (see the module docstring). carry = (water rows, BodyState, t)."""
+    """One scene step (see the module docstring). carry = (water rows, BodyState, t).
+
+    The bodies' part runs as one native call where `jaxwater._native` serves the scene
+    (the same rule, with this module's JAX code as its derivative), else as JAX code."""
     rows, bs, t = carry
+    if _native.supported(scene):
+        nbs, pts, nrm, frc = _native.bodies_phase(_bodies_phase, scene, rest, rows, bs, t, ctrl)
+    else:
+        nbs, pts, nrm, frc = _bodies_phase(scene, rest, rows, bs, t, ctrl)
+    # The water step itself is jaxwater.step's rule (the same kernel), on (V,) rows.
+    rows = _step_rows(scene.params, rest, rows, Pushes(pts, nrm, frc))
+    return (rows, nbs, t + scene.params.dt), frc
+
+
+def _bodies_phase(scene: Scene, rest, rows, bs: BodyState, t, ctrl):
+    """Steps 1-3 of the module docstring and leaving the pool: everything of a scene step but
+    the water step. Returns the new `BodyState` and the pushes on the water (points (K, 3),
+    normals (K, 3), forces (K,); the click is the last one). The JAX reference of
+    `jaxwater._native`'s kernel."""
     move, cpoint, cforce = ctrl
     prm = scene.params
     bd = scene.bodies
@@ -778,8 +796,6 @@ def _step(scene: Scene, rest, carry, ctrl):
     all_pts = jnp.concatenate([pts, cpt], 0)
     all_n = jnp.concatenate([nrm, cq["mesh_normal"]], 0)
     all_f = jnp.concatenate([force, cf], 0)
-    # The water step itself is jaxwater.step's rule (the same kernel), on (V,) rows.
-    rows = _step_rows(prm, rest, rows, Pushes(all_pts, all_n, all_f))
 
     # ---- leaving the pool: off the grid and under the floor level -> deactivated.
     x0, x1, z0, z1 = scene.bounds
@@ -796,7 +812,7 @@ def _step(scene: Scene, rest, carry, ctrl):
         touched=touched & act,
         in_contact=touched_now & act,
     )
-    return (rows, nbs, t + dt), force
+    return nbs, all_pts, all_n, all_f
 
 
 def _check_state(scene: Scene, state: SceneState) -> None:

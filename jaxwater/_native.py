@@ -1,0 +1,1353 @@
+"""The bodies' part of a scene step as one native kernel, called from XLA through its FFI.
+
+Why: on XLA CPU every unfused op of a compiled program costs about a third of a
+microsecond, and the rigid-body half of a scene step (the mesh collider, the contact solver,
+the pushes; `jaxwater.scene._bodies_phase`) is about 500 small ops for the paper pool: about
+90 % of a step (benchmarks/bench_bodies.py). The same rule written as scalar loops, compiled
+with numba and called as one XLA custom call, replaces all of them.
+
+What stays the same:
+- The rule. `bodies_phase` computes exactly what `jaxwater.scene._bodies_phase` computes (the
+  JAX version stays the reference; tests/test_native.py compares them state by state and
+  over whole runs). Arithmetic inside the kernel is float64; inputs and outputs keep the
+  scene's dtype.
+- Everything around it: the call sits inside the same jit-compiled `lax.scan`, and the water
+  step after it is still jaxwater's JAX kernel.
+- Differentiability: the call is a `jax.custom_jvp` whose derivative rule is the JAX
+  reference's (`jax.jvp` of `_bodies_phase`), so `jax.grad`, `jax.jvp` and `jax.linearize`
+  of `simulate` give the same derivatives as before. Only the undifferentiated primal runs
+  natively; under differentiation the primal comes from the JAX reference too.
+- vmap works (one native call per batch element).
+
+``JAXWATER_NATIVE=0`` in the environment (read when a scene step is traced) selects the JAX
+reference everywhere; `use_native` does the same from Python. Without numba installed the
+JAX path is used.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+import os
+
+import numpy as np
+
+try:  # numba is a dependency; a missing or broken install falls back to the JAX path
+    import numba
+    from llvmlite import ir as _ir
+    from numba import carray, types
+    from numba.extending import intrinsic
+
+    HAVE_NUMBA = True
+except Exception:  # pragma: no cover - exercised only without numba
+    HAVE_NUMBA = False
+
+__all__ = ["HAVE_NUMBA", "enabled", "use_native"]
+
+_FORCED: bool | None = None  # set by use_native(); None = read JAXWATER_NATIVE
+
+
+def enabled() -> bool:
+    """Whether scene steps traced now use the native kernel."""
+    if not HAVE_NUMBA:
+        return False
+    if _FORCED is not None:
+        return _FORCED
+    return os.environ.get("JAXWATER_NATIVE", "1") != "0"
+
+
+@contextlib.contextmanager
+def use_native(on: bool):
+    """Within the block, trace scene steps with (True) or without (False) the native kernel.
+
+    Compiled code is cached by jit per trace: call a fresh ``jax.jit`` or clear caches
+    (``jax.clear_caches()``) when switching for functions compiled before.
+    """
+    global _FORCED
+    old = _FORCED
+    _FORCED = bool(on)
+    try:
+        yield
+    finally:
+        _FORCED = old
+
+
+# Layout of the integer configuration vector (a compile-time constant of each program).
+(
+    _NX,
+    _NZ,
+    _NB,
+    _NP,
+    _M,
+    _SUB,
+    _ITER,
+    _PLAYER,
+    _SINK,
+    _BUOY,
+    _CONTACT,
+    _K,
+    _NPAIR,
+    _NW,
+    _NV,
+) = range(15)
+_NCFG = 16
+# Float configuration: grid spacing, origin (x, z), pool bounds (x0, x1, z0, z1), floor.
+_NCFGF = 8
+# Scalar constants of the rule (jaxwater.scene).
+PLAYER_SPEED = 10.0
+MAX_VELOCITY_CHANGE = 10.0
+CLICK_OFFSET = 0.1
+PLAYER_HOVER = 0.15
+PLAYER_CLIMB = 0.5
+BOUNCE_THRESHOLD = 1.0
+BETA, SLOP = 0.4, 0.002
+N_ARGS = 50  # inputs of the custom call, in `_call`'s order
+N_RETS = 11  # outputs (x, q, v, w, active, touched, in_contact, points, normals, forces, work)
+
+
+def _work_size_py(n_b, m_s, n_pair):
+    """float64 scratch entries `bodies_step` carves its working arrays from."""
+    nc = m_s + n_pair
+    return 49 * n_b + 30 * m_s + 24 * nc + max(n_pair, 1) + 112
+
+
+if HAVE_NUMBA:
+    # fastmath without nnan / ninf (the kernel uses -inf as a start value)
+    _FAST = {"contract", "arcp", "reassoc", "nsz"}
+    _jit = numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
+    # Small helpers are inlined in numba's IR: called with tuples of arrays, an out-of-line
+    # call cost about 40 ns each (measured), several times the arithmetic.
+    _jit_inline = numba.njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
+
+    @intrinsic
+    def _ptr(typingctx, addr):
+        """An int64 address as a void pointer (to view FFI buffers as arrays)."""
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], _ir.IntType(8).as_pointer())
+
+        return types.voidptr(types.int64), codegen
+
+    @_jit
+    def _words(addr, n):
+        return carray(_ptr(addr), (n,), dtype=np.int64)
+
+    # ------------------------------------------------------------------- small vector math
+
+    @_jit_inline
+    def _safe_len(x, y, z):
+        return math.sqrt(max(x * x + y * y + z * z, 1e-24))
+
+    @_jit_inline
+    def _cross(ax, ay, az, bx, by, bz):
+        return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+    @_jit_inline
+    def _qrot(q0, q1, q2, q3, vx, vy, vz):
+        tx, ty, tz = _cross(q1, q2, q3, vx, vy, vz)
+        tx, ty, tz = 2.0 * tx, 2.0 * ty, 2.0 * tz
+        cx, cy, cz = _cross(q1, q2, q3, tx, ty, tz)
+        return vx + q0 * tx + cx, vy + q0 * ty + cy, vz + q0 * tz + cz
+
+    @_jit_inline
+    def _waves(wv, x, z, t):
+        """Height, (dh/dx, dh/dz) and dh/dt of the waves at (x, z), time t."""
+        wa, wkx, wkz, wom, wph = wv
+        h = 0.0
+        gx = 0.0
+        gz = 0.0
+        dh = 0.0
+        for j in range(wa.shape[0]):
+            arg = wkx[j] * x + wkz[j] * z + wom[j] * t + wph[j]
+            s = math.sin(arg)
+            c = wa[j] * math.cos(arg)
+            h += wa[j] * s
+            gx += c * wkx[j]
+            gz += c * wkz[j]
+            dh += c * wom[j]
+        return h, gx, gz, dh
+
+    # ------------------------------------------------------------------- the collider
+
+    @_jit_inline
+    def _locate(x, z, nx, nz, hs, ox, oz):
+        """`jaxwater.bodies._locate` for one point: corners (3) and barycentrics (3)."""
+        fx = min(max((x - ox) / hs, 0.0), nx - 1 - 1e-6)
+        fz = min(max((z - oz) / hs, 0.0), nz - 1 - 1e-6)
+        cx = min(max(math.floor(fx), 0.0), nx - 2.0)
+        cz = min(max(math.floor(fz), 0.0), nz - 2.0)
+        s = fx - cx
+        t = fz - cz
+        a = int(cx) * nz + int(cz)
+        if s + t <= 1.0:
+            return a, a + 1, a + nz, 1.0 - s - t, t, s
+        return a + nz, a + 1, a + nz + 1, 1.0 - t, 1.0 - s, s + t - 1.0
+
+    @_jit_inline
+    def _vertex(g, k):
+        rx, ry, rz, ux, uy, uz = g[0], g[1], g[2], g[3], g[4], g[5]
+        return rx[k] + ux[k], ry[k] + uy[k], rz[k] + uz[k]
+
+    @_jit_inline
+    def _vertex_normal(g, nx, nz, k):
+        ix = k // nz
+        iz = k - ix * nz
+        ax, ay, az = _vertex(g, min(ix + 1, nx - 1) * nz + iz)
+        bx, by, bz = _vertex(g, max(ix - 1, 0) * nz + iz)
+        cx, cy, cz = _vertex(g, ix * nz + min(iz + 1, nz - 1))
+        dx, dy, dz = _vertex(g, ix * nz + max(iz - 1, 0))
+        tx, ty, tz = ax - bx, ay - by, az - bz
+        sx, sy, sz = cx - dx, cy - dy, cz - dz
+        nx_, ny_, nz_ = _cross(sx, sy, sz, tx, ty, tz)
+        ln = _safe_len(nx_, ny_, nz_)
+        return nx_ / ln, ny_ / ln, nz_ / ln
+
+    @_jit
+    def _surface(g, wv, cfg, cfgf, t, x, z, iterations):
+        """`jaxwater.bodies.surface_query` for one point. Returns (height, normal (3),
+        velocity (3), mesh_height, mesh_normal (3), inside)."""
+        nx, nz = np.int64(cfg[_NX]), np.int64(cfg[_NZ])
+        hs, ox, oz = cfgf[0], cfgf[1], cfgf[2]
+        inside = (x >= cfgf[3]) and (x <= cfgf[4]) and (z >= cfgf[5]) and (z <= cfgf[6])
+        ux, uz = g[3], g[5]
+        u = x
+        v = z
+        for _ in range(iterations):
+            i0, i1, i2, w0, w1, w2 = _locate(u, v, nx, nz, hs, ox, oz)
+            u = x - (w0 * ux[i0] + w1 * ux[i1] + w2 * ux[i2])
+            v = z - (w0 * uz[i0] + w1 * uz[i1] + w2 * uz[i2])
+        i0, i1, i2, w0, w1, w2 = _locate(u, v, nx, nz, hs, ox, oz)
+        p0x, p0y, p0z = _vertex(g, i0)
+        p1x, p1y, p1z = _vertex(g, i1)
+        p2x, p2y, p2z = _vertex(g, i2)
+        fx, fy, fz = _cross(p1x - p0x, p1y - p0y, p1z - p0z, p2x - p0x, p2y - p0y, p2z - p0z)
+        if fy < 0:
+            fx, fy, fz = -fx, -fy, -fz
+        ln = _safe_len(fx, fy, fz)
+        fx, fy, fz = fx / ln, fy / ln, fz / ln
+        ny = max(fy, 1e-3)
+        hm = p0y - (fx * (x - p0x) + fz * (z - p0z)) / ny
+        gvx, gvy, gvz = g[6], g[7], g[8]
+        velx = w0 * gvx[i0] + w1 * gvx[i1] + w2 * gvx[i2]
+        vely = w0 * gvy[i0] + w1 * gvy[i1] + w2 * gvy[i2]
+        velz = w0 * gvz[i0] + w1 * gvz[i1] + w2 * gvz[i2]
+        hw, gx, gz, dh = _waves(wv, x, z, t)
+        sx = -fx / ny + gx
+        sz = -fz / ny + gz
+        ln = _safe_len(sx, 1.0, sz)
+        nwx, nwy, nwz = -sx / ln, 1.0 / ln, -sz / ln
+        vely += dh
+        ax, ay, az = _vertex_normal(g, nx, nz, i0)
+        bx, by, bz = _vertex_normal(g, nx, nz, i1)
+        cx, cy, cz = _vertex_normal(g, nx, nz, i2)
+        snx = w0 * ax + w1 * bx + w2 * cx
+        sny = w0 * ay + w1 * by + w2 * cy
+        snz = w0 * az + w1 * bz + w2 * cz
+        if sny < 0:
+            snx, sny, snz = -snx, -sny, -snz
+        ln = _safe_len(snx, sny, snz)
+        return (
+            hm + hw,
+            nwx,
+            nwy,
+            nwz,
+            velx,
+            vely,
+            velz,
+            hm,
+            snx / ln,
+            sny / ln,
+            snz / ln,
+            inside,
+        )
+
+    @_jit_inline
+    def _closest(p, a, b, c):
+        """Ericson's closest point on triangle (a, b, c) to p, as `_closest_point_soa`
+        (the same region order). Points are 3-tuples; returns barycentrics (3)."""
+        abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+        apx, apy, apz = p[0] - a[0], p[1] - a[1], p[2] - a[2]
+        d1 = abx * apx + aby * apy + abz * apz
+        d2 = acx * apx + acy * apy + acz * apz
+        bpx, bpy, bpz = p[0] - b[0], p[1] - b[1], p[2] - b[2]
+        d3 = abx * bpx + aby * bpy + abz * bpz
+        d4 = acx * bpx + acy * bpy + acz * bpz
+        cpx, cpy, cpz = p[0] - c[0], p[1] - c[1], p[2] - c[2]
+        d5 = abx * cpx + aby * cpy + abz * cpz
+        d6 = acx * cpx + acy * cpy + acz * cpz
+        va = d3 * d6 - d5 * d4
+        vb = d5 * d2 - d1 * d6
+        vc = d1 * d4 - d3 * d2
+        den = va + vb + vc
+
+        def q(num, d):
+            return num / (d if abs(d) > 1e-20 else 1.0)
+
+        v_in = q(vb, den)
+        w_in = q(vc, den)
+        t_bc = q(d4 - d3, (d4 - d3) + (d5 - d6))
+        t_ac = q(d2, d2 - d6)
+        t_ab = q(d1, d1 - d3)
+        b0, b1, b2 = 1.0 - v_in - w_in, v_in, w_in
+        if va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
+            b0, b1, b2 = 0.0, 1.0 - t_bc, t_bc
+        if vb <= 0 and d2 >= 0 and d6 <= 0:
+            b0, b1, b2 = 1.0 - t_ac, 0.0, t_ac
+        if vc <= 0 and d1 >= 0 and d3 <= 0:
+            b0, b1, b2 = 1.0 - t_ab, t_ab, 0.0
+        if d6 >= 0 and d5 <= d6:
+            b0, b1, b2 = 0.0, 0.0, 1.0
+        if d3 >= 0 and d4 <= d3:
+            b0, b1, b2 = 0.0, 1.0, 0.0
+        if d1 <= 0 and d2 <= 0:
+            b0, b1, b2 = 1.0, 0.0, 0.0
+        return b0, b1, b2
+
+    @_jit
+    def _sphere_contact(g, wv, cfg, cfgf, t, c, r, feat, out):
+        """`jaxwater.bodies.sphere_mesh_contact` for one sphere (centre c (3), radius r).
+
+        feat: (16, 7) scratch. out (16,): pen, normal (3), point (3), velocity (3),
+        mesh_point (3), mesh_normal (3) [pen at 0 ... mesh_normal at 13:16]; returns inside.
+        """
+        nx, nz = np.int64(cfg[_NX]), np.int64(cfg[_NZ])
+        hs, ox, oz = cfgf[0], cfgf[1], cfgf[2]
+        s1 = _surface(g, wv, cfg, cfgf, t, c[0], c[2], 1)
+        h1, n1x, n1y, n1z = s1[0], s1[1], s1[2], s1[3]
+        d1 = (c[1] - h1) * n1y
+        footx = c[0] - d1 * n1x
+        footz = c[2] - d1 * n1z
+        cx = int(min(max(math.floor((footx - ox) / hs), 0.0), nx - 2.0))
+        cz = int(min(max(math.floor((footz - oz) / hs), 0.0), nz - 2.0))
+        bx = min(max(cx - 1, 0), nx - 4)
+        bz = min(max(cz - 1, 0), nz - 4)
+        gvx, gvy, gvz = g[6], g[7], g[8]
+        for i in range(4):
+            for j in range(4):
+                k = (bx + i) * nz + (bz + j)
+                px, py, pz = _vertex(g, k)
+                hw, _gx, _gz, dh = _waves(wv, px, pz, t)
+                f = feat[i * 4 + j]
+                f[0] = px
+                f[1] = py + hw
+                f[2] = pz
+                f[3] = gvx[k]
+                f[4] = gvy[k] + dh
+                f[5] = gvz[k]
+                f[6] = hw
+        best = -1
+        best_d2 = 0.0
+        avx = 0.0
+        avy = 0.0
+        avz = 0.0
+        pcx = pcy = pcz = 0.0
+        fbx = fby = fbz = 0.0
+        velx = vely = velz = 0.0
+        w_at = 0.0
+        p = (c[0], c[1], c[2])
+        for cell in range(9):
+            # the centre cell first: its triangles are usually the closest, so the box test
+            # below skips more of the others; ties still go to the lower `grid_mesh` index
+            k9 = 4 if cell == 0 else (cell - 1 if cell <= 4 else cell)
+            i, j = k9 // 3, k9 % 3
+            for tri in range(2):
+                idx = (i * 3 + j) * 2 + tri
+                if tri == 0:  # lower (a, c, b)
+                    ia, ib, ic = i * 4 + j, i * 4 + j + 1, (i + 1) * 4 + j
+                else:  # upper (b, c, d)
+                    ia, ib, ic = (i + 1) * 4 + j, i * 4 + j + 1, (i + 1) * 4 + j + 1
+                fa, fb, fc = feat[ia], feat[ib], feat[ic]
+                # Skip a triangle whose bounding box is farther from c than both the
+                # radius and the best so far: it can neither be the closest nor add to the
+                # bowl sum (its weight max(r - d, 0) / d is 0). The margin keeps rounding
+                # from skipping a triangle the exact test would have kept.
+                bd2 = 0.0
+                for e in range(3):
+                    lo = min(fa[e], fb[e], fc[e])
+                    hi = max(fa[e], fb[e], fc[e])
+                    gap = max(lo - c[e], c[e] - hi, 0.0)
+                    bd2 += gap * gap
+                bd2 = bd2 * (1.0 - 1e-6) - 1e-12
+                if bd2 > r * r and best >= 0 and bd2 > best_d2:
+                    continue
+                a3 = (fa[0], fa[1], fa[2])
+                b3 = (fb[0], fb[1], fb[2])
+                c3 = (fc[0], fc[1], fc[2])
+                w0, w1, w2 = _closest(p, a3, b3, c3)
+                qx = w0 * fa[0] + w1 * fb[0] + w2 * fc[0]
+                qy = w0 * fa[1] + w1 * fb[1] + w2 * fc[1]
+                qz = w0 * fa[2] + w1 * fb[2] + w2 * fc[2]
+                dx, dy, dz = c[0] - qx, c[1] - qy, c[2] - qz
+                d2 = dx * dx + dy * dy + dz * dz
+                dk = math.sqrt(max(d2, 1e-18))
+                wk = max(r - dk, 0.0) / dk
+                avx += wk * dx
+                avy += wk * dy
+                avz += wk * dz
+                if best < 0 or d2 < best_d2 or (d2 == best_d2 and idx < best):
+                    best = idx
+                    best_d2 = d2
+                    pcx, pcy, pcz = qx, qy, qz
+                    ex, ey, ez = _cross(
+                        fb[0] - fa[0],
+                        fb[1] - fa[1],
+                        fb[2] - fa[2],
+                        fc[0] - fa[0],
+                        fc[1] - fa[1],
+                        fc[2] - fa[2],
+                    )
+                    if ey < 0:
+                        ex, ey, ez = -ex, -ey, -ez
+                    ln = _safe_len(ex, ey, ez)
+                    fbx, fby, fbz = ex / ln, ey / ln, ez / ln
+                    velx = w0 * fa[3] + w1 * fb[3] + w2 * fc[3]
+                    vely = w0 * fa[4] + w1 * fb[4] + w2 * fc[4]
+                    velz = w0 * fa[5] + w1 * fb[5] + w2 * fc[5]
+                    w_at = w0 * fa[6] + w1 * fb[6] + w2 * fc[6]
+        dx, dy, dz = c[0] - pcx, c[1] - pcy, c[2] - pcz
+        dist = math.sqrt(max(dx * dx + dy * dy + dz * dz, 1e-18))
+        below = c[1] < h1
+        avl = _safe_len(avx, avy, avz)
+        if below or dist < 1e-6:
+            nx_, ny_, nz_ = fbx, fby, fbz
+        elif avl > 1e-9:
+            m = max(avl, 1e-12)
+            nx_, ny_, nz_ = avx / m, avy / m, avz / m
+        else:
+            nx_, ny_, nz_ = dx / dist, dy / dist, dz / dist
+        out[0] = r + dist if below else r - dist
+        out[1], out[2], out[3] = nx_, ny_, nz_
+        out[4], out[5], out[6] = pcx, pcy, pcz
+        out[7], out[8], out[9] = velx, vely, velz
+        out[10], out[11], out[12] = pcx, pcy - w_at, pcz
+        out[13], out[14], out[15] = s1[8], s1[9], s1[10]
+        return s1[11]
+
+    # ------------------------------------------------------------------- the contact solver
+
+    @_jit_inline
+    def _k_eff(im, ii, rx, ry, rz, dx, dy, dz):
+        """1/m + (r x d) . I^-1 (r x d) for one body (im, ii (3, 3)); 0 for the world."""
+        ax, ay, az = _cross(rx, ry, rz, dx, dy, dz)
+        bx = ii[0, 0] * ax + ii[0, 1] * ay + ii[0, 2] * az
+        by = ii[1, 0] * ax + ii[1, 1] * ay + ii[1, 2] * az
+        bz = ii[2, 0] * ax + ii[2, 1] * ay + ii[2, 2] * az
+        return im + ax * bx + ay * by + az * bz
+
+    @_jit
+    def _solve(v, w, inv_m, inv_i, ca, cb, ra, rb, cn, vs, target, on, mu, iterations, lam, ws):
+        """`jaxwater.bodies.solve_velocities` (projected Jacobi with mass splitting), in
+        place on v, w (N, 3); lam (C,) receives the normal impulses. ws: scratch."""
+        n_b = v.shape[0]
+        nc = ca.shape[0]
+        kn = ws[0:nc]
+        split = ws[nc : 2 * nc]
+        lam_t = ws[2 * nc : 5 * nc].reshape((nc, 3))
+        jj = ws[5 * nc : 8 * nc].reshape((nc, 3))
+        count = ws[8 * nc : 8 * nc + n_b]
+        dv = ws[8 * nc + n_b : 8 * nc + 4 * n_b].reshape((n_b, 3))
+        dl = ws[8 * nc + 4 * n_b : 8 * nc + 7 * n_b].reshape((n_b, 3))
+        onk = ws[8 * nc + 7 * n_b : 9 * nc + 7 * n_b]  # `on` and k_n > 0, as 0 / 1
+        for i in range(n_b):
+            count[i] = 0.0
+        for k in range(nc):
+            a, b = ca[k], cb[k]
+            nx_, ny_, nz_ = cn[k, 0], cn[k, 1], cn[k, 2]
+            kv = _k_eff(inv_m[a], inv_i[a], ra[k, 0], ra[k, 1], ra[k, 2], nx_, ny_, nz_)
+            if b < n_b:
+                kv += _k_eff(inv_m[b], inv_i[b], rb[k, 0], rb[k, 1], rb[k, 2], nx_, ny_, nz_)
+            ok = on[k] and kv > 1e-12
+            onk[k] = 1.0 if ok else 0.0
+            kn[k] = kv if ok else 1.0
+            if ok:
+                count[a] += 1.0
+                if b < n_b:
+                    count[b] += 1.0
+            lam[k] = 0.0
+            lam_t[k, 0] = lam_t[k, 1] = lam_t[k, 2] = 0.0
+        for k in range(nc):
+            a, b = ca[k], cb[k]
+            busy = count[a] if b >= n_b else max(count[a], count[b])
+            split[k] = onk[k] / max(busy, 1.0)
+        for _ in range(iterations):
+            for i in range(n_b):
+                dv[i, 0] = dv[i, 1] = dv[i, 2] = 0.0
+                dl[i, 0] = dl[i, 1] = dl[i, 2] = 0.0
+            for k in range(nc):
+                a, b = ca[k], cb[k]
+                onf = onk[k]
+                rax, ray, raz = ra[k, 0], ra[k, 1], ra[k, 2]
+                rbx, rby, rbz = rb[k, 0], rb[k, 1], rb[k, 2]
+                cx, cy, cz = _cross(w[a, 0], w[a, 1], w[a, 2], rax, ray, raz)
+                vrx, vry, vrz = v[a, 0] + cx, v[a, 1] + cy, v[a, 2] + cz
+                if b < n_b:
+                    cx, cy, cz = _cross(w[b, 0], w[b, 1], w[b, 2], rbx, rby, rbz)
+                    vrx -= v[b, 0] + cx
+                    vry -= v[b, 1] + cy
+                    vrz -= v[b, 2] + cz
+                vrx -= vs[k, 0]
+                vry -= vs[k, 1]
+                vrz -= vs[k, 2]
+                nx_, ny_, nz_ = cn[k, 0], cn[k, 1], cn[k, 2]
+                vn = vrx * nx_ + vry * ny_ + vrz * nz_
+                new = max(lam[k] + split[k] * (target[k] - vn) / kn[k], 0.0) * onf
+                vtx, vty, vtz = vrx - vn * nx_, vry - vn * ny_, vrz - vn * nz_
+                vt_len = _safe_len(vtx, vty, vtz)
+                m = max(vt_len, 1e-9)
+                tx, ty, tz = vtx / m, vty / m, vtz / m
+                if onf != 0:
+                    kt = _k_eff(inv_m[a], inv_i[a], rax, ray, raz, tx, ty, tz)
+                    if b < n_b:
+                        kt += _k_eff(inv_m[b], inv_i[b], rbx, rby, rbz, tx, ty, tz)
+                    kt = max(kt, 1e-12)
+                else:
+                    kt = 1.0
+                s = split[k] * vt_len / kt
+                jtx = lam_t[k, 0] - s * tx
+                jty = lam_t[k, 1] - s * ty
+                jtz = lam_t[k, 2] - s * tz
+                jt_len = _safe_len(jtx, jty, jtz)
+                sc = min(1.0, mu[k] * new / max(jt_len, 1e-12)) * onf
+                jtx, jty, jtz = jtx * sc, jty * sc, jtz * sc
+                dn = new - lam[k]
+                jx = dn * nx_ + (jtx - lam_t[k, 0])
+                jy = dn * ny_ + (jty - lam_t[k, 1])
+                jz = dn * nz_ + (jtz - lam_t[k, 2])
+                jj[k, 0], jj[k, 1], jj[k, 2] = jx, jy, jz
+                lam[k] = new
+                lam_t[k, 0], lam_t[k, 1], lam_t[k, 2] = jtx, jty, jtz
+            for k in range(nc):  # Jacobi: all impulses from the same velocities, then apply
+                a, b = ca[k], cb[k]
+                jx, jy, jz = jj[k, 0], jj[k, 1], jj[k, 2]
+                dv[a, 0] += jx
+                dv[a, 1] += jy
+                dv[a, 2] += jz
+                cx, cy, cz = _cross(ra[k, 0], ra[k, 1], ra[k, 2], jx, jy, jz)
+                dl[a, 0] += cx
+                dl[a, 1] += cy
+                dl[a, 2] += cz
+                if b < n_b:
+                    dv[b, 0] -= jx
+                    dv[b, 1] -= jy
+                    dv[b, 2] -= jz
+                    cx, cy, cz = _cross(rb[k, 0], rb[k, 1], rb[k, 2], jx, jy, jz)
+                    dl[b, 0] -= cx
+                    dl[b, 1] -= cy
+                    dl[b, 2] -= cz
+            for i in range(n_b):
+                ii = inv_i[i]
+                for e in range(3):
+                    v[i, e] += inv_m[i] * dv[i, e]
+                for e in range(3):
+                    w[i, e] += ii[e, 0] * dl[i, 0] + ii[e, 1] * dl[i, 1] + ii[e, 2] * dl[i, 2]
+
+    # ------------------------------------------------------------------- the step
+
+    @_jit
+    def bodies_step(
+        cfg,
+        cfgf,
+        sb,
+        sk,
+        pb,
+        poff,
+        pa_,
+        pb_,
+        g,
+        wv,
+        x0,
+        q0,
+        v0,
+        w0,
+        act,
+        touched0,
+        incontact0,
+        move,
+        cpoint,
+        cforce,
+        t,
+        spring,
+        force_offset,
+        dt,
+        gravity,
+        rho,
+        lin_drag,
+        ang_drag,
+        water_drag,
+        mass,
+        inertia,
+        restitution,
+        friction,
+        brad,
+        volume,
+        s_off,
+        s_rad,
+        s_vol,
+        xo,
+        qo,
+        vo,
+        wo,
+        acto,
+        touchedo,
+        incontacto,
+        pts,
+        nrm,
+        frc,
+        ws,
+    ):
+        """The bodies' part of one scene step (`jaxwater.scene._bodies_phase`), in place on
+        the outputs (xo ... frc). ws: float64 scratch of `_work_size` entries."""
+        n_b = np.int64(cfg[_NB])
+        m_s = np.int64(cfg[_M])
+        s_n = np.int64(cfg[_SUB])
+        iters = np.int64(cfg[_ITER])
+        player = np.int64(cfg[_PLAYER])
+        sink = cfg[_SINK] != 0
+        buoy = cfg[_BUOY] != 0
+        contact_mode = cfg[_CONTACT] != 0
+        k_p = np.int64(cfg[_K])
+        n_pair = np.int64(cfg[_NPAIR])
+        floor_y = cfgf[7]
+        nc = m_s + n_pair
+        # scratch views
+        o = 0
+        x = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        o += 3 * n_b
+        v = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        o += 3 * n_b
+        w = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        o += 3 * n_b
+        q = ws[o : o + 4 * n_b].reshape((n_b, 4))
+        o += 4 * n_b
+        inv_i = ws[o : o + 9 * n_b].reshape((n_b, 3, 3))
+        o += 9 * n_b
+        inv_m = ws[o : o + n_b]
+        o += n_b
+        ext = ws[o : o + n_b]  # vertical external force (the click on a body)
+        o += n_b
+        sinking = ws[o : o + n_b]
+        o += n_b
+        touched_now = ws[o : o + n_b]
+        o += n_b
+        wet = ws[o : o + n_b]
+        o += n_b
+        drag_under = ws[o : o + n_b]
+        o += n_b
+        dmax = ws[o : o + n_b]
+        o += n_b
+        wsum = ws[o : o + n_b]
+        o += n_b
+        nsum = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        o += 3 * n_b
+        cnt = ws[o : o + n_b]
+        o += n_b
+        fb_force = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        o += 3 * n_b
+        fb_torque = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        o += 3 * n_b
+        vsub_body = ws[o : o + n_b]
+        o += n_b
+        cmin = ws[o : o + n_b]  # most negative approach speed per body
+        o += n_b
+        mc = ws[o : o + 16 * m_s].reshape((m_s, 16))
+        o += 16 * m_s
+        inside = ws[o : o + m_s]
+        o += m_s
+        cen = ws[o : o + 3 * m_s].reshape((m_s, 3))
+        o += 3 * m_s
+        rad = ws[o : o + m_s]
+        o += m_s
+        lam_sum = ws[o : o + m_s]
+        o += m_s
+        vsub_sum = ws[o : o + m_s]
+        o += m_s
+        approach = ws[o : o + m_s]
+        o += m_s
+        seen = ws[o : o + m_s]
+        o += m_s
+        vsub = ws[o : o + m_s]
+        o += m_s
+        pen_c = ws[o : o + m_s]
+        o += m_s
+        vn0 = ws[o : o + m_s]
+        o += m_s
+        ra = ws[o : o + 3 * nc].reshape((nc, 3))
+        o += 3 * nc
+        rb = ws[o : o + 3 * nc].reshape((nc, 3))
+        o += 3 * nc
+        cn = ws[o : o + 3 * nc].reshape((nc, 3))
+        o += 3 * nc
+        vs = ws[o : o + 3 * nc].reshape((nc, 3))
+        o += 3 * nc
+        target = ws[o : o + nc]
+        o += nc
+        mu = ws[o : o + nc]
+        o += nc
+        lam = ws[o : o + nc]
+        o += nc
+        ppen = ws[o : o + max(n_pair, 1)]
+        o += max(n_pair, 1)
+        feat = ws[o : o + 16 * 7].reshape((16, 7))
+        o += 16 * 7
+        solve_ws = ws[o : o + 9 * nc + 7 * n_b]
+        o += 9 * nc + 7 * n_b
+        on = np.empty(nc, np.bool_)
+        ca = np.empty(nc, np.int64)
+        cb = np.empty(nc, np.int64)
+
+        for i in range(n_b):
+            for e in range(3):
+                x[i, e] = x0[i, e]
+                v[i, e] = v0[i, e]
+                w[i, e] = w0[i, e]
+            for e in range(4):
+                q[i, e] = q0[i, e]
+        # 1. the player's drive and the click
+        if player >= 0:
+            a = 1.0 if act[player] else 0.0
+            for e, col in ((0, 0), (1, 2)):
+                dvc = min(
+                    max(move[e] * PLAYER_SPEED - v[player, col], -MAX_VELOCITY_CHANGE),
+                    MAX_VELOCITY_CHANGE,
+                )
+                v[player, col] += dvc * a
+        hit = 0
+        top_best = -np.inf
+        any_hit = False
+        for i in range(n_b):
+            ext[i] = 0.0
+            hx, hz = x[i, 0] - cpoint[0], x[i, 2] - cpoint[2]
+            horiz = math.sqrt(max(hx * hx + hz * hz, 1e-24))
+            under = act[i] and horiz <= brad[i] and cforce[0] != 0
+            top = x[i, 1] + brad[i] if under else -np.inf
+            if top > top_best:
+                top_best = top
+                hit = i
+            any_hit = any_hit or under
+        if any_hit:
+            ext[hit] = -cforce[0]
+        water_click = 0.0 if any_hit else cforce[0]
+        for i in range(n_b):
+            sinking[i] = 1.0 if (sink and act[i] and mass[i] * gravity[0] > spring[0]) else 0.0
+        if sink and player >= 0:
+            sinking[player] = 0.0
+        h = dt[0] / s_n
+        for k in range(m_s):
+            lam_sum[k] = 0.0
+            vsub_sum[k] = 0.0
+            approach[k] = 0.0
+            seen[k] = 0.0
+        for i in range(n_b):
+            touched_now[i] = 0.0
+
+        # 2. substeps
+        for s in range(s_n):
+            ts = t[0] + s * h
+            for i in range(n_b):
+                a = 1.0 if act[i] else 0.0
+                inv_m[i] = a / mass[i]
+                q0_, q1_, q2_, q3_ = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+                r00, r10, r20 = _qrot(q0_, q1_, q2_, q3_, 1.0, 0.0, 0.0)
+                r01, r11, r21 = _qrot(q0_, q1_, q2_, q3_, 0.0, 1.0, 0.0)
+                r02, r12, r22 = _qrot(q0_, q1_, q2_, q3_, 0.0, 0.0, 1.0)
+                i0, i1, i2 = 1.0 / inertia[i, 0], 1.0 / inertia[i, 1], 1.0 / inertia[i, 2]
+                rr = ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))
+                for aa in range(3):
+                    for bb in range(3):
+                        inv_i[i, aa, bb] = (
+                            rr[aa][0] * i0 * rr[bb][0]
+                            + rr[aa][1] * i1 * rr[bb][1]
+                            + rr[aa][2] * i2 * rr[bb][2]
+                        ) * a
+                v[i, 1] += (-gravity[0] + ext[i] * inv_m[i]) * h * a
+                wet[i] = 0.0
+                drag_under[i] = 0.0
+                vsub_body[i] = 0.0
+                for e in range(3):
+                    fb_force[i, e] = 0.0
+                    fb_torque[i, e] = 0.0
+            for k in range(m_s):
+                bi, ki = sb[k], sk[k]
+                ox_, oy_, oz_ = _qrot(
+                    q[bi, 0],
+                    q[bi, 1],
+                    q[bi, 2],
+                    q[bi, 3],
+                    s_off[bi, ki, 0],
+                    s_off[bi, ki, 1],
+                    s_off[bi, ki, 2],
+                )
+                cen[k, 0] = x[bi, 0] + ox_
+                cen[k, 1] = x[bi, 1] + oy_
+                cen[k, 2] = x[bi, 2] + oz_
+                rad[k] = s_rad[bi, ki]
+                ins = _sphere_contact(g, wv, cfg, cfgf, ts, cen[k], rad[k], feat, mc[k])
+                inside[k] = 1.0 if ins else 0.0
+            for k in range(m_s):
+                bi = sb[k]
+                r = rad[k]
+                pen = mc[k, 0]
+                real = act[bi] and inside[k] != 0
+                water_solid = real and sinking[bi] == 0 and not buoy
+                use_f = real and not water_solid
+                if use_f:
+                    pen_c[k] = floor_y + r - cen[k, 1]
+                    cn[k, 0], cn[k, 1], cn[k, 2] = 0.0, 1.0, 0.0
+                    px_, py_, pz_ = cen[k, 0], floor_y, cen[k, 2]
+                    vs[k, 0] = vs[k, 1] = vs[k, 2] = 0.0
+                else:
+                    pen_c[k] = pen
+                    cn[k, 0], cn[k, 1], cn[k, 2] = mc[k, 1], mc[k, 2], mc[k, 3]
+                    px_, py_, pz_ = mc[k, 4], mc[k, 5], mc[k, 6]
+                    vs[k, 0], vs[k, 1], vs[k, 2] = mc[k, 7], mc[k, 8], mc[k, 9]
+                on[k] = (water_solid or use_f) and pen_c[k] > 0
+                # flags kept in the contact arrays' spare slots: water_on, water_solid
+                water_on = on[k] and water_solid
+                target[k] = 1.0 if water_on else 0.0  # temporarily: water_on
+                mu[k] = 1.0 if water_solid else 0.0  # temporarily: water_solid
+                ra[k, 0], ra[k, 1], ra[k, 2] = px_ - x[bi, 0], py_ - x[bi, 1], pz_ - x[bi, 2]
+                if water_on:
+                    wet[bi] = 1.0
+                vsub[k] = 0.0
+                if buoy:
+                    req = math.pow(3.0 * s_vol[bi, sk[k]] * volume[bi] / (4.0 * math.pi), 1.0 / 3.0)
+                    dist = r - pen
+                    hh = min(max(req - dist, 0.0), 2.0 * req)
+                    vsub[k] = math.pi * hh * hh * (3.0 * req - hh) / 3.0 if real else 0.0
+                    fb = rho[0] * gravity[0] * vsub[k]
+                    fb_force[bi, 1] += fb
+                    lx, ly, lz = cen[k, 0] - x[bi, 0], cen[k, 1] - x[bi, 1], cen[k, 2] - x[bi, 2]
+                    tx, ty, tz = _cross(lx, ly, lz, 0.0, fb, 0.0)
+                    fb_torque[bi, 0] += tx
+                    fb_torque[bi, 1] += ty
+                    fb_torque[bi, 2] += tz
+                    vsub_body[bi] += vsub[k]
+                if sink and pen > r and real:
+                    drag_under[bi] = 1.0
+            for i in range(n_b):
+                if buoy:
+                    for e in range(3):
+                        v[i, e] += fb_force[i, e] * inv_m[i] * h
+                    for e in range(3):
+                        w[i, e] += (
+                            inv_i[i, e, 0] * fb_torque[i, 0]
+                            + inv_i[i, e, 1] * fb_torque[i, 1]
+                            + inv_i[i, e, 2] * fb_torque[i, 2]
+                        ) * h
+                    wet[i] = min(max(vsub_body[i] / volume[i], 0.0), 1.0)
+                    drag = water_drag[0] * wet[i]
+                else:
+                    drag = lin_drag[0] * wet[i]
+                if sink:
+                    wd = water_drag[0] if (sinking[i] != 0 and drag_under[i] != 0) else 0.0
+                    drag = max(drag, wd)
+                dv_ = 1.0 + drag * h
+                dw_ = 1.0 + ang_drag[0] * h * wet[i]
+                for e in range(3):
+                    v[i, e] = v[i, e] / dv_
+                    w[i, e] = w[i, e] / dw_
+            for k in range(m_s):
+                bi = sb[k]
+                cx, cy, cz = _cross(w[bi, 0], w[bi, 1], w[bi, 2], ra[k, 0], ra[k, 1], ra[k, 2])
+                vn0[k] = (
+                    (v[bi, 0] + cx - vs[k, 0]) * cn[k, 0]
+                    + (v[bi, 1] + cy - vs[k, 1]) * cn[k, 1]
+                    + (v[bi, 2] + cz - vs[k, 2]) * cn[k, 2]
+                )
+            # the water-on / water-solid flags out of the spare slots, then the real values
+            water_on_f = ws[o : o + m_s]
+            solid_f = ws[o + m_s : o + 2 * m_s]
+            for k in range(m_s):
+                bi = sb[k]
+                water_on_f[k] = target[k]
+                solid_f[k] = mu[k]
+                target[k] = -restitution[bi] * vn0[k] if vn0[k] < -BOUNCE_THRESHOLD else 0.0
+                mu[k] = friction[bi]
+                ca[k] = bi
+                cb[k] = n_b
+                rb[k, 0] = rb[k, 1] = rb[k, 2] = 0.0
+            for p in range(n_pair):
+                k = m_s + p
+                sa, sb2 = pa_[p], pb_[p]
+                ia, ib = sb[sa], sb[sb2]
+                dx = cen[sa, 0] - cen[sb2, 0]
+                dy = cen[sa, 1] - cen[sb2, 1]
+                dz = cen[sa, 2] - cen[sb2, 2]
+                dist = math.sqrt(max(dx * dx + dy * dy + dz * dz, 1e-18))
+                nx_, ny_, nz_ = dx / dist, dy / dist, dz / dist
+                pp = rad[sa] + rad[sb2] - dist
+                ppen[p] = pp
+                on[k] = act[ia] and act[ib] and pp > 0
+                off = rad[sb2] - 0.5 * pp
+                ptx = cen[sb2, 0] + nx_ * off
+                pty = cen[sb2, 1] + ny_ * off
+                ptz = cen[sb2, 2] + nz_ * off
+                ra[k, 0], ra[k, 1], ra[k, 2] = ptx - x[ia, 0], pty - x[ia, 1], ptz - x[ia, 2]
+                rb[k, 0], rb[k, 1], rb[k, 2] = ptx - x[ib, 0], pty - x[ib, 1], ptz - x[ib, 2]
+                ax, ay, az = _cross(w[ia, 0], w[ia, 1], w[ia, 2], ra[k, 0], ra[k, 1], ra[k, 2])
+                bx, by, bz = _cross(w[ib, 0], w[ib, 1], w[ib, 2], rb[k, 0], rb[k, 1], rb[k, 2])
+                pvn = (
+                    (v[ia, 0] + ax - v[ib, 0] - bx) * nx_
+                    + (v[ia, 1] + ay - v[ib, 1] - by) * ny_
+                    + (v[ia, 2] + az - v[ib, 2] - bz) * nz_
+                )
+                pe = 0.5 * (restitution[ia] + restitution[ib])
+                target[k] = -pe * pvn if pvn < -BOUNCE_THRESHOLD else 0.0
+                mu[k] = 0.5 * (friction[ia] + friction[ib])
+                cn[k, 0], cn[k, 1], cn[k, 2] = nx_, ny_, nz_
+                vs[k, 0] = vs[k, 1] = vs[k, 2] = 0.0
+                ca[k] = ia
+                cb[k] = ib
+            _solve(v, w, inv_m, inv_i, ca, cb, ra, rb, cn, vs, target, on, mu, iters, lam, solve_ws)
+            if player >= 0:
+                any_mine = False
+                rise = -np.inf
+                for k in range(m_s):
+                    if sb[k] == player and solid_f[k] != 0 and mc[k, 0] > -PLAYER_HOVER:
+                        any_mine = True
+                        rise = max(rise, vs[k, 1])
+                if any_mine:
+                    v[player, 1] = min(v[player, 1], max(rise, 0.0) + PLAYER_CLIMB)
+            for i in range(n_b):
+                a = 1.0 if act[i] else 0.0
+                for e in range(3):
+                    v[i, e] *= a
+                    w[i, e] *= a
+                for e in range(3):
+                    x[i, e] += v[i, e] * h
+                qw, qx, qy, qz = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+                ox_, oy_, oz_ = w[i, 0], w[i, 1], w[i, 2]
+                nw_ = qw + h * (-0.5 * (ox_ * qx + oy_ * qy + oz_ * qz))
+                nx_ = qx + h * (0.5 * (ox_ * qw + oy_ * qz - oz_ * qy))
+                ny_ = qy + h * (0.5 * (oy_ * qw + oz_ * qx - ox_ * qz))
+                nz_ = qz + h * (0.5 * (oz_ * qw + ox_ * qy - oy_ * qx))
+                ln = math.sqrt(max(nw_ * nw_ + nx_ * nx_ + ny_ * ny_ + nz_ * nz_, 1e-24))
+                q[i, 0], q[i, 1], q[i, 2], q[i, 3] = nw_ / ln, nx_ / ln, ny_ / ln, nz_ / ln
+                dmax[i] = 0.0
+                wsum[i] = 0.0
+                nsum[i, 0] = nsum[i, 1] = nsum[i, 2] = 0.0
+                cnt[i] = 0.0
+            # position-only correction of the deepest contact of each body
+            for k in range(m_s):
+                depth = max(pen_c[k] - SLOP, 0.0) if on[k] else 0.0
+                pen_c[k] = depth
+                dmax[sb[k]] = max(dmax[sb[k]], depth)
+            for k in range(m_s):
+                bi = sb[k]
+                if pen_c[k] >= dmax[bi] and pen_c[k] > 0:
+                    wsum[bi] += 1.0
+                    nsum[bi, 0] += cn[k, 0]
+                    nsum[bi, 1] += cn[k, 1]
+                    nsum[bi, 2] += cn[k, 2]
+            for i in range(n_b):
+                sc = BETA * dmax[i] / max(wsum[i], 1.0)
+                for e in range(3):
+                    x[i, e] += sc * nsum[i, e]
+            if n_pair > 0:
+                for p in range(n_pair):
+                    if on[m_s + p]:
+                        cnt[sb[pa_[p]]] += 1.0
+                        cnt[sb[pb_[p]]] += 1.0
+                for p in range(n_pair):
+                    k = m_s + p
+                    ia, ib = sb[pa_[p]], sb[pb_[p]]
+                    spl = 1.0 / max(max(cnt[ia], cnt[ib]), 1.0)
+                    corr = max(ppen[p] - SLOP, 0.0) * spl * BETA if on[k] else 0.0
+                    tot = max(inv_m[ia] + inv_m[ib], 1e-12)
+                    fa = corr * inv_m[ia] / tot
+                    fb2 = corr * inv_m[ib] / tot
+                    for e in range(3):
+                        x[ia, e] += fa * cn[k, e]
+                        x[ib, e] -= fb2 * cn[k, e]
+            # what this substep leaves for the pushes
+            for k in range(m_s):
+                bi = sb[k]
+                wo_ = water_on_f[k] != 0
+                if wo_ or vsub[k] > 0:
+                    touched_now[bi] = 1.0
+                lam_sum[k] += lam[k] if wo_ else 0.0
+                vsub_sum[k] += vsub[k]
+                appr = vn0[k] if wo_ else 0.0
+                if seen[k] == 0:
+                    approach[k] = appr
+                if appr != 0:
+                    seen[k] = 1.0
+
+        # 3. the pushes (Eq. 2) and the click
+        for i in range(n_b):
+            touchedo[i] = touched0[i] or touched_now[i] != 0
+        if contact_mode or buoy:
+            for k in range(m_s):
+                bi = sb[k]
+                for e in range(3):
+                    pts[k, e] = mc[k, 10 + e]
+                    nrm[k, e] = mc[k, 13 + e]
+                if buoy:
+                    f = rho[0] * gravity[0] * vsub_sum[k] / s_n
+                else:
+                    f = lam_sum[k] / dt[0]
+                frc[k] = f if act[bi] else 0.0
+            n_push = m_s
+            cq = _surface(g, wv, cfg, cfgf, t[0], cpoint[0], cpoint[2], 2)
+        else:
+            for i in range(n_b):
+                cmin[i] = 0.0
+            for k in range(m_s):
+                cmin[sb[k]] = min(cmin[sb[k]], approach[k])
+            for j in range(k_p):
+                bi = pb[j]
+                px_ = x[bi, 0] + poff[j]
+                pz_ = x[bi, 2]
+                sq = _surface(g, wv, cfg, cfgf, t[0] + dt[0], px_, pz_, 2)
+                pts[j, 0], pts[j, 1], pts[j, 2] = px_, sq[7], pz_
+                nrm[j, 0], nrm[j, 1], nrm[j, 2] = sq[8], sq[9], sq[10]
+                pusher = touchedo[bi] or bi == player
+                above = x[bi, 1] > sq[0]
+                ok = act[bi] and pusher and sq[11] and above and sinking[bi] == 0
+                impact = 0.0
+                new_contact = touched_now[bi] != 0 and not incontact0[bi]
+                if poff[j] == 0.0 and new_contact:
+                    impact = abs(mass[bi] * cmin[bi])
+                frc[j] = mass[bi] * gravity[0] + impact if ok else 0.0
+            n_push = k_p
+            cq = _surface(g, wv, cfg, cfgf, t[0] + dt[0], cpoint[0], cpoint[2], 2)
+        off = force_offset[0] - CLICK_OFFSET
+        pts[n_push, 0] = cpoint[0] - off * cq[8]
+        pts[n_push, 1] = cq[7] - off * cq[9]
+        pts[n_push, 2] = cpoint[2] - off * cq[10]
+        nrm[n_push, 0], nrm[n_push, 1], nrm[n_push, 2] = cq[8], cq[9], cq[10]
+        frc[n_push] = water_click if cq[11] else 0.0
+
+        # 4. leaving the pool
+        for i in range(n_b):
+            outside = (
+                x[i, 0] < cfgf[3] or x[i, 0] > cfgf[4] or x[i, 2] < cfgf[5] or x[i, 2] > cfgf[6]
+            )
+            gone = act[i] and outside and x[i, 1] < floor_y
+            a = act[i] and not gone
+            keep = 1.0 if a else 0.0
+            acto[i] = a
+            touchedo[i] = touchedo[i] and a
+            incontacto[i] = touched_now[i] != 0 and a
+            for e in range(3):
+                xo[i, e] = x[i, e]
+                vo[i, e] = v[i, e] * keep
+                wo[i, e] = w[i, e] * keep
+            for e in range(4):
+                qo[i, e] = q[i, e]
+
+    work_size = _jit(_work_size_py)
+
+    # ------------------------------------------------------------------- the FFI handler
+
+    @_jit
+    def _data(table, i):
+        """Data pointer of the i-th XLA_FFI_Buffer of an argument or result table."""
+        return _words(table[i], 4)[3]
+
+    @_jit
+    def _view(addr, shape, dtype):
+        return carray(_ptr(addr), shape, dtype=dtype)
+
+    _I32, _B, _F32, _F64 = np.int32, np.bool_, np.float32, np.float64
+
+    @_jit
+    def _handle(frame, like):
+        """Serve one XLA FFI call frame (C API, xla/ffi/api/c_api.h); 0 = success."""
+        fr = carray(frame, (22,), dtype=np.int64)
+        ext = fr[1]
+        if ext != 0:
+            # The metadata query: report the FFI API version this handler speaks (0.3).
+            e = _words(ext, 4)
+            if (e[1] & 0xFFFFFFFF) == 1:
+                md = e[3]
+                mw = _words(md, 6)
+                mw[1] = 28  # XLA_FFI_Api_Version struct size
+                mw[2] = 0
+                mi = _view(md, (12,), _I32)
+                mi[6] = 0  # major
+                mi[7] = 3  # minor
+                mi[8] = 0  # traits
+                mw[5] = 0  # state type id: none
+            return 0
+        args = _words(fr[9], N_ARGS)
+        rets = _words(fr[14], N_RETS)
+        cfg = _view(_data(args, 0), (_NCFG,), _I32)
+        cfgf = _view(_data(args, 1), (_NCFGF,), like)
+        n_b, n_p, m_s, k_p = (
+            np.int64(cfg[_NB]),
+            np.int64(cfg[_NP]),
+            np.int64(cfg[_M]),
+            np.int64(cfg[_K]),
+        )
+        n_pair, n_w, n_v = np.int64(cfg[_NPAIR]), np.int64(cfg[_NW]), np.int64(cfg[_NV])
+        k_out = (m_s if (cfg[_CONTACT] != 0 or cfg[_BUOY] != 0) else k_p) + 1
+        g = (
+            _view(_data(args, 8), (n_v,), like),
+            _view(_data(args, 9), (n_v,), like),
+            _view(_data(args, 10), (n_v,), like),
+            _view(_data(args, 11), (n_v,), like),
+            _view(_data(args, 12), (n_v,), like),
+            _view(_data(args, 13), (n_v,), like),
+            _view(_data(args, 14), (n_v,), like),
+            _view(_data(args, 15), (n_v,), like),
+            _view(_data(args, 16), (n_v,), like),
+        )
+        wv = (
+            _view(_data(args, 17), (n_w,), like),
+            _view(_data(args, 18), (n_w,), like),
+            _view(_data(args, 19), (n_w,), like),
+            _view(_data(args, 20), (n_w,), like),
+            _view(_data(args, 21), (n_w,), like),
+        )
+        one = (1,)
+        bodies_step(
+            cfg,
+            cfgf,
+            _view(_data(args, 2), (m_s,), _I32),
+            _view(_data(args, 3), (m_s,), _I32),
+            _view(_data(args, 4), (k_p,), _I32),
+            _view(_data(args, 5), (k_p,), like),
+            _view(_data(args, 6), (n_pair,), _I32),
+            _view(_data(args, 7), (n_pair,), _I32),
+            g,
+            wv,
+            _view(_data(args, 22), (n_b, 3), like),
+            _view(_data(args, 23), (n_b, 4), like),
+            _view(_data(args, 24), (n_b, 3), like),
+            _view(_data(args, 25), (n_b, 3), like),
+            _view(_data(args, 26), (n_b,), _B),
+            _view(_data(args, 27), (n_b,), _B),
+            _view(_data(args, 28), (n_b,), _B),
+            _view(_data(args, 29), (2,), like),
+            _view(_data(args, 30), (3,), like),
+            _view(_data(args, 31), one, like),
+            _view(_data(args, 32), one, like),
+            _view(_data(args, 33), one, like),
+            _view(_data(args, 34), one, like),
+            _view(_data(args, 35), one, like),
+            _view(_data(args, 36), one, like),
+            _view(_data(args, 37), one, like),
+            _view(_data(args, 38), one, like),
+            _view(_data(args, 39), one, like),
+            _view(_data(args, 40), one, like),
+            _view(_data(args, 41), (n_b,), like),
+            _view(_data(args, 42), (n_b, 3), like),
+            _view(_data(args, 43), (n_b,), like),
+            _view(_data(args, 44), (n_b,), like),
+            _view(_data(args, 45), (n_b,), like),
+            _view(_data(args, 46), (n_b,), like),
+            _view(_data(args, 47), (n_b, n_p, 3), like),
+            _view(_data(args, 48), (n_b, n_p), like),
+            _view(_data(args, 49), (n_b, n_p), like),
+            _view(_data(rets, 0), (n_b, 3), like),
+            _view(_data(rets, 1), (n_b, 4), like),
+            _view(_data(rets, 2), (n_b, 3), like),
+            _view(_data(rets, 3), (n_b, 3), like),
+            _view(_data(rets, 4), (n_b,), _B),
+            _view(_data(rets, 5), (n_b,), _B),
+            _view(_data(rets, 6), (n_b,), _B),
+            _view(_data(rets, 7), (k_out, 3), like),
+            _view(_data(rets, 8), (k_out, 3), like),
+            _view(_data(rets, 9), (k_out,), like),
+            _view(_data(rets, 10), (work_size(n_b, m_s, n_pair),), _F64),
+        )
+        return 0
+
+
+def _handler(ft):
+    """The C entry point for float dtype ft, compiled on first use (about 40 s once; numba
+    caches it on disk, so later processes load it in about a second)."""
+    ft = np.dtype(ft)
+    if ft not in _HANDLERS:
+        sig = types.voidptr(types.voidptr)
+        if ft == np.float32:
+
+            @numba.cfunc(sig, cache=True)
+            def handler_f32(frame):
+                return _ptr(_handle(frame, _F32))
+
+            _HANDLERS[ft] = handler_f32
+        else:
+
+            @numba.cfunc(sig, cache=True)
+            def handler_f64(frame):
+                return _ptr(_handle(frame, _F64))
+
+            _HANDLERS[ft] = handler_f64
+    return _HANDLERS[ft]
+
+
+_HANDLERS: dict = {}
+
+
+# ----------------------------------------------------------------------------- JAX side
+
+_REGISTERED: set[str] = set()
+
+
+def supported(scene) -> bool:
+    """Whether the native kernel serves this scene now (else the JAX reference runs)."""
+    import jax
+
+    nx, nz = scene.mesh.shape
+    return (
+        enabled()
+        and jax.default_backend() == "cpu"
+        and scene.bodies.n >= 1
+        and nx >= 4
+        and nz >= 4
+        and np.dtype(scene.initial.position.dtype) in (np.float32, np.float64)
+    )
+
+
+def _target(ft) -> str:
+    import jax
+
+    name = f"jaxwater_bodies_{np.dtype(ft).name}"
+    if name not in _REGISTERED:
+        handler = _handler(ft)
+        fn = ctypes.cast(handler.address, ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_void_p))
+        jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(fn), platform="cpu")
+        _REGISTERED.add(name)
+    return name
+
+
+def _call(scene, rest, rows, bs, t, ctrl):
+    """The custom call itself: returns what `jaxwater.scene._bodies_phase` returns."""
+    import jax
+    import jax.numpy as jnp
+
+    from .bodies import BodyState
+
+    bd, mesh = scene.bodies, scene.mesh
+    ft = bs.position.dtype
+    nx, nz = mesh.shape
+    n_b = bd.n
+    m_s, k_p = len(bd.sphere_slots), len(bd.push_slots)
+    pairs = np.array(scene.pairs, np.int32).reshape(-1, 2)
+    at_contacts = scene.buoyancy or scene.push_mode == "contact"
+    k_out = (m_s if at_contacts else k_p) + 1
+    cfg = np.zeros(_NCFG, np.int32)
+    cfg[[_NX, _NZ, _NB, _NP, _M, _SUB, _ITER, _PLAYER]] = (
+        nx,
+        nz,
+        n_b,
+        bd.p,
+        m_s,
+        scene.substeps,
+        scene.iterations,
+        scene.player,
+    )
+    cfg[[_SINK, _BUOY, _CONTACT, _K, _NPAIR, _NW, _NV]] = (
+        scene.sink,
+        scene.buoyancy,
+        scene.push_mode == "contact",
+        k_p,
+        len(pairs),
+        scene.waves.n_waves,
+        mesh.n_vertices,
+    )
+    x0, x1, z0, z1 = mesh.bounds
+    cfgf = np.array([mesh.spacing, *mesh.origin, x0, x1, z0, z1, scene.floor_y], ft)
+    slots = np.array(bd.sphere_slots, np.int32).reshape(-1, 2)
+    push = bd.push_slots
+    pb = np.array([s[0] for s in push], np.int32)
+    poff = np.array([s[1] for s in push], ft)
+    move, cpoint, cforce = ctrl
+    prm, wv = scene.params, scene.waves
+
+    def a(v):
+        return jnp.asarray(v, ft)
+
+    args = [
+        cfg,
+        cfgf,
+        slots[:, 0].copy(),
+        slots[:, 1].copy(),
+        pb,
+        poff,
+        pairs[:, 0].copy(),
+        pairs[:, 1].copy(),
+        *(a(r) for r in rest),
+        *(a(r) for r in rows),
+        *(a(v) for v in (wv.amplitude, wv.kx, wv.kz, wv.omega, wv.phase)),
+        a(bs.position),
+        a(bs.orientation),
+        a(bs.velocity),
+        a(bs.angular_velocity),
+        jnp.asarray(bs.active, bool),
+        jnp.asarray(bs.touched, bool),
+        jnp.asarray(bs.in_contact, bool),
+        a(move),
+        a(cpoint),
+        a(cforce),
+        a(t),
+        *(a(v) for v in (prm.spring, prm.force_offset, prm.dt)),
+        *(
+            a(v)
+            for v in (
+                scene.gravity,
+                scene.water_density,
+                scene.linear_drag,
+                scene.angular_drag,
+                scene.water_drag,
+            )
+        ),
+        *(a(v) for v in (bd.mass, bd.inertia, bd.restitution, bd.friction)),
+        *(a(v) for v in (bd.bounding_radius, bd.volume)),
+        *(a(v) for v in (bd.sphere_offset, bd.sphere_radius, bd.sphere_volume)),
+    ]
+    assert len(args) == N_ARGS
+    sd = jax.ShapeDtypeStruct
+    shapes = [
+        sd((n_b, 3), ft),
+        sd((n_b, 4), ft),
+        sd((n_b, 3), ft),
+        sd((n_b, 3), ft),
+        sd((n_b,), bool),
+        sd((n_b,), bool),
+        sd((n_b,), bool),
+        sd((k_out, 3), ft),
+        sd((k_out, 3), ft),
+        sd((k_out,), ft),
+        # float64 scratch, declared as int32 pairs (float64 needs jax_enable_x64)
+        sd((2 * _work_size_py(n_b, m_s, len(pairs)),), np.int32),
+    ]
+    out = jax.ffi.ffi_call(_target(ft), shapes, vmap_method="sequential")(*args)
+    x, q, v, w, act, touched, in_contact, pts, nrm, frc, _ = out
+    nbs = BodyState(
+        position=x,
+        orientation=q,
+        velocity=v,
+        angular_velocity=w,
+        active=act,
+        touched=touched,
+        in_contact=in_contact,
+    )
+    return nbs, pts, nrm, frc
+
+
+def bodies_phase(reference, scene, rest, rows, bs, t, ctrl):
+    """`reference(scene, rest, rows, bs, t, ctrl)` (jaxwater.scene._bodies_phase) computed by
+    the native kernel, with the reference's derivatives (a custom JVP)."""
+    import equinox as eqx
+    import jax
+
+    dyn, static = eqx.partition((scene, rest, rows, bs, t, ctrl), eqx.is_array)
+    leaves, tdef = jax.tree_util.tree_flatten(dyn)
+
+    def whole(ls):
+        return eqx.combine(jax.tree_util.tree_unflatten(tdef, list(ls)), static)
+
+    @jax.custom_jvp
+    def native(*ls):
+        return _call(*whole(ls))
+
+    @native.defjvp
+    def _jvp(primals, tangents):
+        return jax.jvp(lambda *ls: reference(*whole(ls)), primals, tangents)
+
+    return native(*leaves)
