@@ -106,18 +106,19 @@ N_ARGS = 50  # inputs of the custom call, in `_call`'s order
 N_RETS = 11  # outputs (x, q, v, w, active, touched, in_contact, points, normals, forces, work)
 
 
-def _work_size_py(n_b, m_s, n_pair):
+def _work_size_py(n_b, m_s, n_pair, n_v, n_w):
     """float64 scratch entries `bodies_step` carves its working arrays from."""
     nc = m_s + n_pair
-    return 49 * n_b + 30 * m_s + 24 * nc + max(n_pair, 1) + 112
+    return 49 * n_b + 30 * m_s + 24 * nc + max(n_pair, 1) + 472 + (1 + 2 * n_w) * n_v + 2 * n_w
 
 
 if HAVE_NUMBA:
     # fastmath without nnan / ninf (the kernel uses -inf as a start value)
     _FAST = {"contract", "arcp", "reassoc", "nsz"}
     _jit = numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
-    # Small helpers are inlined in numba's IR: called with tuples of arrays, an out-of-line
-    # call cost about 40 ns each (measured), several times the arithmetic.
+    # Small helpers are inlined in numba's IR. In the hot loops, boolean tests are written
+    # with & and | on comparisons: a chain of `and` / `or` measured 25-80 ns per chain
+    # (numba builds it as value-producing branches), & / | about 3 ns.
     _jit_inline = numba.njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
 
     @intrinsic
@@ -127,11 +128,20 @@ if HAVE_NUMBA:
         def codegen(context, builder, signature, args):
             return builder.inttoptr(args[0], _ir.IntType(8).as_pointer())
 
-        return types.voidptr(types.int64), codegen
+        return types.voidptr(addr), codegen
 
     @_jit
     def _words(addr, n):
         return carray(_ptr(addr), (n,), dtype=np.int64)
+
+    @_jit_inline
+    def _sub2(ws, o, n, m):
+        """ws[o : o + n * m] as an (n, m) array (a view; numba's reshape calls a C helper)."""
+        return carray(_ptr(ws.ctypes.data + 8 * o), (n, m), dtype=np.float64)
+
+    @_jit_inline
+    def _sub3(ws, o, n, m, k):
+        return carray(_ptr(ws.ctypes.data + 8 * o), (n, m, k), dtype=np.float64)
 
     # ------------------------------------------------------------------- small vector math
 
@@ -204,12 +214,13 @@ if HAVE_NUMBA:
         return nx_ / ln, ny_ / ln, nz_ / ln
 
     @_jit
-    def _surface(g, wv, cfg, cfgf, t, x, z, iterations):
+    def _surface(g, wv, cfg, cfgf, t, x, z, iterations, normals):
         """`jaxwater.bodies.surface_query` for one point. Returns (height, normal (3),
-        velocity (3), mesh_height, mesh_normal (3), inside)."""
+        velocity (3), mesh_height, mesh_normal (3), inside); without ``normals`` the mesh
+        normal is left (0, 1, 0) (the vertex normals cost about a quarter of a query)."""
         nx, nz = np.int64(cfg[_NX]), np.int64(cfg[_NZ])
         hs, ox, oz = cfgf[0], cfgf[1], cfgf[2]
-        inside = (x >= cfgf[3]) and (x <= cfgf[4]) and (z >= cfgf[5]) and (z <= cfgf[6])
+        inside = (x >= cfgf[3]) & (x <= cfgf[4]) & (z >= cfgf[5]) & (z <= cfgf[6])
         ux, uz = g[3], g[5]
         u = x
         v = z
@@ -238,6 +249,8 @@ if HAVE_NUMBA:
         ln = _safe_len(sx, 1.0, sz)
         nwx, nwy, nwz = -sx / ln, 1.0 / ln, -sz / ln
         vely += dh
+        if not normals:
+            return (hm + hw, nwx, nwy, nwz, velx, vely, velz, hm, 0.0, 1.0, 0.0, inside)
         ax, ay, az = _vertex_normal(g, nx, nz, i0)
         bx, by, bz = _vertex_normal(g, nx, nz, i1)
         cx, cy, cz = _vertex_normal(g, nx, nz, i2)
@@ -263,58 +276,23 @@ if HAVE_NUMBA:
         )
 
     @_jit_inline
-    def _closest(p, a, b, c):
-        """Ericson's closest point on triangle (a, b, c) to p, as `_closest_point_soa`
-        (the same region order). Points are 3-tuples; returns barycentrics (3)."""
-        abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-        acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-        apx, apy, apz = p[0] - a[0], p[1] - a[1], p[2] - a[2]
-        d1 = abx * apx + aby * apy + abz * apz
-        d2 = acx * apx + acy * apy + acz * apz
-        bpx, bpy, bpz = p[0] - b[0], p[1] - b[1], p[2] - b[2]
-        d3 = abx * bpx + aby * bpy + abz * bpz
-        d4 = acx * bpx + acy * bpy + acz * bpz
-        cpx, cpy, cpz = p[0] - c[0], p[1] - c[1], p[2] - c[2]
-        d5 = abx * cpx + aby * cpy + abz * cpz
-        d6 = acx * cpx + acy * cpy + acz * cpz
-        va = d3 * d6 - d5 * d4
-        vb = d5 * d2 - d1 * d6
-        vc = d1 * d4 - d3 * d2
-        den = va + vb + vc
-
-        def q(num, d):
-            return num / (d if abs(d) > 1e-20 else 1.0)
-
-        v_in = q(vb, den)
-        w_in = q(vc, den)
-        t_bc = q(d4 - d3, (d4 - d3) + (d5 - d6))
-        t_ac = q(d2, d2 - d6)
-        t_ab = q(d1, d1 - d3)
-        b0, b1, b2 = 1.0 - v_in - w_in, v_in, w_in
-        if va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
-            b0, b1, b2 = 0.0, 1.0 - t_bc, t_bc
-        if vb <= 0 and d2 >= 0 and d6 <= 0:
-            b0, b1, b2 = 1.0 - t_ac, 0.0, t_ac
-        if vc <= 0 and d1 >= 0 and d3 <= 0:
-            b0, b1, b2 = 1.0 - t_ab, t_ab, 0.0
-        if d6 >= 0 and d5 <= d6:
-            b0, b1, b2 = 0.0, 0.0, 1.0
-        if d3 >= 0 and d4 <= d3:
-            b0, b1, b2 = 0.0, 1.0, 0.0
-        if d1 <= 0 and d2 <= 0:
-            b0, b1, b2 = 1.0, 0.0, 0.0
-        return b0, b1, b2
+    def _quot(num, d):
+        """num / d, with d = 1 where |d| <= 1e-20 (the reference's guard)."""
+        return num / (d if abs(d) > 1e-20 else 1.0)
 
     @_jit
-    def _sphere_contact(g, wv, cfg, cfgf, t, c, r, feat, out):
+    def _sphere_contact(g, wv, cfg, cfgf, t, c, r, feat, tri, out, normals, memo, wt):
         """`jaxwater.bodies.sphere_mesh_contact` for one sphere (centre c (3), radius r).
 
-        feat: (16, 7) scratch. out (16,): pen, normal (3), point (3), velocity (3),
-        mesh_point (3), mesh_normal (3) [pen at 0 ... mesh_normal at 13:16]; returns inside.
+        feat (16, 7), tri (20, 18): scratch. out (16,): pen, normal (3), point (3),
+        velocity (3), mesh_point (3), mesh_normal (3); returns inside. normals: whether the
+        mesh normal is wanted. memo (1 + 2 W, V): per vertex a flag and sin, cos of each
+        wave's phase kx x + kz z + phase at the vertex (the vertices stay put during a step;
+        the substeps and the spheres share them). wt (2 W,): sin, cos of omega t this substep.
         """
         nx, nz = np.int64(cfg[_NX]), np.int64(cfg[_NZ])
         hs, ox, oz = cfgf[0], cfgf[1], cfgf[2]
-        s1 = _surface(g, wv, cfg, cfgf, t, c[0], c[2], 1)
+        s1 = _surface(g, wv, cfg, cfgf, t, c[0], c[2], 1, normals)
         h1, n1x, n1y, n1z = s1[0], s1[1], s1[2], s1[3]
         d1 = (c[1] - h1) * n1y
         footx = c[0] - d1 * n1x
@@ -324,11 +302,27 @@ if HAVE_NUMBA:
         bx = min(max(cx - 1, 0), nx - 4)
         bz = min(max(cz - 1, 0), nz - 4)
         gvx, gvy, gvz = g[6], g[7], g[8]
+        wa, wkx, wkz, wom, wph = wv
+        n_w = wa.shape[0]
         for i in range(4):
             for j in range(4):
                 k = (bx + i) * nz + (bz + j)
                 px, py, pz = _vertex(g, k)
-                hw, _gx, _gz, dh = _waves(wv, px, pz, t)
+                if memo[0, k] == 0.0:
+                    for e in range(n_w):
+                        th = wkx[e] * px + wkz[e] * pz + wph[e]
+                        memo[1 + e, k] = math.sin(th)
+                        memo[1 + n_w + e, k] = math.cos(th)
+                    memo[0, k] = 1.0
+                # sin / cos of (theta + omega t) by the angle sum: one sin and cos per vertex
+                # per step instead of per substep and sphere
+                hw = 0.0
+                dh = 0.0
+                for e in range(n_w):
+                    sa, ca = memo[1 + e, k], memo[1 + n_w + e, k]
+                    sb, cb = wt[e], wt[n_w + e]
+                    hw += wa[e] * (sa * cb + ca * sb)
+                    dh += wa[e] * wom[e] * (ca * cb - sa * sb)
                 f = feat[i * 4 + j]
                 f[0] = px
                 f[1] = py + hw
@@ -337,80 +331,108 @@ if HAVE_NUMBA:
                 f[4] = gvy[k] + dh
                 f[5] = gvz[k]
                 f[6] = hw
-        best = -1
-        best_d2 = 0.0
-        avx = 0.0
-        avy = 0.0
-        avz = 0.0
-        pcx = pcy = pcz = 0.0
-        fbx = fby = fbz = 0.0
-        velx = vely = velz = 0.0
-        w_at = 0.0
-        p = (c[0], c[1], c[2])
-        for cell in range(9):
-            # the centre cell first: its triangles are usually the closest, so the box test
-            # below skips more of the others; ties still go to the lower `grid_mesh` index
-            k9 = 4 if cell == 0 else (cell - 1 if cell <= 4 else cell)
-            i, j = k9 // 3, k9 % 3
-            for tri in range(2):
-                idx = (i * 3 + j) * 2 + tri
-                if tri == 0:  # lower (a, c, b)
-                    ia, ib, ic = i * 4 + j, i * 4 + j + 1, (i + 1) * 4 + j
-                else:  # upper (b, c, d)
-                    ia, ib, ic = (i + 1) * 4 + j, i * 4 + j + 1, (i + 1) * 4 + j + 1
-                fa, fb, fc = feat[ia], feat[ib], feat[ic]
-                # Skip a triangle whose bounding box is farther from c than both the
-                # radius and the best so far: it can neither be the closest nor add to the
-                # bowl sum (its weight max(r - d, 0) / d is 0). The margin keeps rounding
-                # from skipping a triangle the exact test would have kept.
-                bd2 = 0.0
-                for e in range(3):
-                    lo = min(fa[e], fb[e], fc[e])
-                    hi = max(fa[e], fb[e], fc[e])
-                    gap = max(lo - c[e], c[e] - hi, 0.0)
-                    bd2 += gap * gap
-                bd2 = bd2 * (1.0 - 1e-6) - 1e-12
-                if bd2 > r * r and best >= 0 and bd2 > best_d2:
-                    continue
-                a3 = (fa[0], fa[1], fa[2])
-                b3 = (fb[0], fb[1], fb[2])
-                c3 = (fc[0], fc[1], fc[2])
-                w0, w1, w2 = _closest(p, a3, b3, c3)
-                qx = w0 * fa[0] + w1 * fb[0] + w2 * fc[0]
-                qy = w0 * fa[1] + w1 * fb[1] + w2 * fc[1]
-                qz = w0 * fa[2] + w1 * fb[2] + w2 * fc[2]
-                dx, dy, dz = c[0] - qx, c[1] - qy, c[2] - qz
-                d2 = dx * dx + dy * dy + dz * dz
-                dk = math.sqrt(max(d2, 1e-18))
-                wk = max(r - dk, 0.0) / dk
-                avx += wk * dx
-                avy += wk * dy
-                avz += wk * dz
-                if best < 0 or d2 < best_d2 or (d2 == best_d2 and idx < best):
-                    best = idx
-                    best_d2 = d2
-                    pcx, pcy, pcz = qx, qy, qz
-                    ex, ey, ez = _cross(
-                        fb[0] - fa[0],
-                        fb[1] - fa[1],
-                        fb[2] - fa[2],
-                        fc[0] - fa[0],
-                        fc[1] - fa[1],
-                        fc[2] - fa[2],
-                    )
-                    if ey < 0:
-                        ex, ey, ez = -ex, -ey, -ez
-                    ln = _safe_len(ex, ey, ez)
-                    fbx, fby, fbz = ex / ln, ey / ln, ez / ln
-                    velx = w0 * fa[3] + w1 * fb[3] + w2 * fc[3]
-                    vely = w0 * fa[4] + w1 * fb[4] + w2 * fc[4]
-                    velz = w0 * fa[5] + w1 * fb[5] + w2 * fc[5]
-                    w_at = w0 * fa[6] + w1 * fb[6] + w2 * fc[6]
+        # The 18 triangles of the 3 x 3 cells in `grid_mesh` order (cell (i, j), lower
+        # (a, c, b), upper (b, c, d)), corners laid out component-major for the loop below.
+        for k in range(18):
+            cell = k // 2
+            i, j = cell // 3, cell % 3
+            if k % 2 == 0:
+                ia, ib, ic = i * 4 + j, i * 4 + j + 1, (i + 1) * 4 + j
+            else:
+                ia, ib, ic = (i + 1) * 4 + j, i * 4 + j + 1, (i + 1) * 4 + j + 1
+            for e in range(3):
+                tri[e, k] = feat[ia, e]
+                tri[3 + e, k] = feat[ib, e]
+                tri[6 + e, k] = feat[ic, e]
+        p0, p1, p2 = c[0], c[1], c[2]
+        # Closest points, branch-free (the reference's region overrides as selects), so
+        # that LLVM vectorises this loop over the 18 triangles.
+        for k in range(18):
+            ax, ay, az = tri[0, k], tri[1, k], tri[2, k]
+            bx_, by_, bz_ = tri[3, k], tri[4, k], tri[5, k]
+            cx_, cy_, cz_ = tri[6, k], tri[7, k], tri[8, k]
+            abx, aby, abz = bx_ - ax, by_ - ay, bz_ - az
+            acx, acy, acz = cx_ - ax, cy_ - ay, cz_ - az
+            apx, apy, apz = p0 - ax, p1 - ay, p2 - az
+            d1_ = abx * apx + aby * apy + abz * apz
+            d2_ = acx * apx + acy * apy + acz * apz
+            bpx, bpy, bpz = p0 - bx_, p1 - by_, p2 - bz_
+            d3 = abx * bpx + aby * bpy + abz * bpz
+            d4 = acx * bpx + acy * bpy + acz * bpz
+            cpx, cpy, cpz = p0 - cx_, p1 - cy_, p2 - cz_
+            d5 = abx * cpx + aby * cpy + abz * cpz
+            d6 = acx * cpx + acy * cpy + acz * cpz
+            va = d3 * d6 - d5 * d4
+            vb = d5 * d2_ - d1_ * d6
+            vc = d1_ * d4 - d3 * d2_
+            den = va + vb + vc
+            v_in = _quot(vb, den)
+            w_in = _quot(vc, den)
+            t_bc = _quot(d4 - d3, (d4 - d3) + (d5 - d6))
+            t_ac = _quot(d2_, d2_ - d6)
+            t_ab = _quot(d1_, d1_ - d3)
+            b0, b1, b2 = 1.0 - v_in - w_in, v_in, w_in
+            m = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
+            b0, b1, b2 = (0.0 if m else b0), (1.0 - t_bc if m else b1), (t_bc if m else b2)
+            m = (vb <= 0) & (d2_ >= 0) & (d6 <= 0)
+            b0, b1, b2 = (1.0 - t_ac if m else b0), (0.0 if m else b1), (t_ac if m else b2)
+            m = (vc <= 0) & (d1_ >= 0) & (d3 <= 0)
+            b0, b1, b2 = (1.0 - t_ab if m else b0), (t_ab if m else b1), (0.0 if m else b2)
+            m = (d6 >= 0) & (d5 <= d6)
+            b0, b1, b2 = (0.0 if m else b0), (0.0 if m else b1), (1.0 if m else b2)
+            m = (d3 >= 0) & (d4 <= d3)
+            b0, b1, b2 = (0.0 if m else b0), (1.0 if m else b1), (0.0 if m else b2)
+            m = (d1_ <= 0) & (d2_ <= 0)
+            b0, b1, b2 = (1.0 if m else b0), (0.0 if m else b1), (0.0 if m else b2)
+            qx = b0 * ax + b1 * bx_ + b2 * cx_
+            qy = b0 * ay + b1 * by_ + b2 * cy_
+            qz = b0 * az + b1 * bz_ + b2 * cz_
+            dx, dy, dz = p0 - qx, p1 - qy, p2 - qz
+            dd = dx * dx + dy * dy + dz * dz
+            dk = math.sqrt(max(dd, 1e-18))
+            wk = max(r - dk, 0.0) / dk
+            tri[9, k] = dd
+            tri[10, k], tri[11, k], tri[12, k] = qx, qy, qz
+            tri[13, k], tri[14, k], tri[15, k] = b0, b1, b2
+            tri[16, k], tri[17, k], tri[18, k] = wk * dx, wk * dy, wk * dz
+        best = 0
+        avx = avy = avz = 0.0
+        for k in range(18):  # the first closest triangle; the bowl sum over all
+            if tri[9, k] < tri[9, best]:
+                best = k
+            avx += tri[16, k]
+            avy += tri[17, k]
+            avz += tri[18, k]
+        k = best
+        pcx, pcy, pcz = tri[10, k], tri[11, k], tri[12, k]
+        w0, w1, w2 = tri[13, k], tri[14, k], tri[15, k]
+        ex, ey, ez = _cross(
+            tri[3, k] - tri[0, k],
+            tri[4, k] - tri[1, k],
+            tri[5, k] - tri[2, k],
+            tri[6, k] - tri[0, k],
+            tri[7, k] - tri[1, k],
+            tri[8, k] - tri[2, k],
+        )
+        if ey < 0:
+            ex, ey, ez = -ex, -ey, -ez
+        ln = _safe_len(ex, ey, ez)
+        fbx, fby, fbz = ex / ln, ey / ln, ez / ln
+        cell = k // 2
+        i, j = cell // 3, cell % 3
+        if k % 2 == 0:
+            ia, ib, ic = i * 4 + j, i * 4 + j + 1, (i + 1) * 4 + j
+        else:
+            ia, ib, ic = (i + 1) * 4 + j, i * 4 + j + 1, (i + 1) * 4 + j + 1
+        velx = w0 * feat[ia, 3] + w1 * feat[ib, 3] + w2 * feat[ic, 3]
+        vely = w0 * feat[ia, 4] + w1 * feat[ib, 4] + w2 * feat[ic, 4]
+        velz = w0 * feat[ia, 5] + w1 * feat[ib, 5] + w2 * feat[ic, 5]
+        w_at = w0 * feat[ia, 6] + w1 * feat[ib, 6] + w2 * feat[ic, 6]
         dx, dy, dz = c[0] - pcx, c[1] - pcy, c[2] - pcz
         dist = math.sqrt(max(dx * dx + dy * dy + dz * dz, 1e-18))
         below = c[1] < h1
         avl = _safe_len(avx, avy, avz)
-        if below or dist < 1e-6:
+        if below | (dist < 1e-6):
             nx_, ny_, nz_ = fbx, fby, fbz
         elif avl > 1e-9:
             m = max(avl, 1e-12)
@@ -444,21 +466,25 @@ if HAVE_NUMBA:
         nc = ca.shape[0]
         kn = ws[0:nc]
         split = ws[nc : 2 * nc]
-        lam_t = ws[2 * nc : 5 * nc].reshape((nc, 3))
-        jj = ws[5 * nc : 8 * nc].reshape((nc, 3))
+        lam_t = _sub2(ws, 2 * nc, nc, 3)
+        jj = _sub2(ws, 5 * nc, nc, 3)
         count = ws[8 * nc : 8 * nc + n_b]
-        dv = ws[8 * nc + n_b : 8 * nc + 4 * n_b].reshape((n_b, 3))
-        dl = ws[8 * nc + 4 * n_b : 8 * nc + 7 * n_b].reshape((n_b, 3))
+        dv = _sub2(ws, 8 * nc + n_b, n_b, 3)
+        dl = _sub2(ws, 8 * nc + 4 * n_b, n_b, 3)
         onk = ws[8 * nc + 7 * n_b : 9 * nc + 7 * n_b]  # `on` and k_n > 0, as 0 / 1
         for i in range(n_b):
             count[i] = 0.0
+        # A contact that is off keeps zero impulses in every sweep (its new impulse is
+        # max(...) * 0 and its friction is capped at 0), so its work is skipped.
         for k in range(nc):
             a, b = ca[k], cb[k]
-            nx_, ny_, nz_ = cn[k, 0], cn[k, 1], cn[k, 2]
-            kv = _k_eff(inv_m[a], inv_i[a], ra[k, 0], ra[k, 1], ra[k, 2], nx_, ny_, nz_)
-            if b < n_b:
-                kv += _k_eff(inv_m[b], inv_i[b], rb[k, 0], rb[k, 1], rb[k, 2], nx_, ny_, nz_)
-            ok = on[k] and kv > 1e-12
+            kv = 0.0
+            if on[k]:
+                nx_, ny_, nz_ = cn[k, 0], cn[k, 1], cn[k, 2]
+                kv = _k_eff(inv_m[a], inv_i[a], ra[k, 0], ra[k, 1], ra[k, 2], nx_, ny_, nz_)
+                if b < n_b:
+                    kv += _k_eff(inv_m[b], inv_i[b], rb[k, 0], rb[k, 1], rb[k, 2], nx_, ny_, nz_)
+            ok = on[k] & (kv > 1e-12)
             onk[k] = 1.0 if ok else 0.0
             kn[k] = kv if ok else 1.0
             if ok:
@@ -476,8 +502,11 @@ if HAVE_NUMBA:
                 dv[i, 0] = dv[i, 1] = dv[i, 2] = 0.0
                 dl[i, 0] = dl[i, 1] = dl[i, 2] = 0.0
             for k in range(nc):
-                a, b = ca[k], cb[k]
                 onf = onk[k]
+                if onf == 0:
+                    jj[k, 0] = jj[k, 1] = jj[k, 2] = 0.0
+                    continue
+                a, b = ca[k], cb[k]
                 rax, ray, raz = ra[k, 0], ra[k, 1], ra[k, 2]
                 rbx, rby, rbz = rb[k, 0], rb[k, 1], rb[k, 2]
                 cx, cy, cz = _cross(w[a, 0], w[a, 1], w[a, 2], rax, ray, raz)
@@ -519,6 +548,8 @@ if HAVE_NUMBA:
                 lam[k] = new
                 lam_t[k, 0], lam_t[k, 1], lam_t[k, 2] = jtx, jty, jtz
             for k in range(nc):  # Jacobi: all impulses from the same velocities, then apply
+                if onk[k] == 0:
+                    continue
                 a, b = ca[k], cb[k]
                 jx, jy, jz = jj[k, 0], jj[k, 1], jj[k, 2]
                 dv[a, 0] += jx
@@ -613,15 +644,15 @@ if HAVE_NUMBA:
         nc = m_s + n_pair
         # scratch views
         o = 0
-        x = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        x = _sub2(ws, o, n_b, 3)
         o += 3 * n_b
-        v = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        v = _sub2(ws, o, n_b, 3)
         o += 3 * n_b
-        w = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        w = _sub2(ws, o, n_b, 3)
         o += 3 * n_b
-        q = ws[o : o + 4 * n_b].reshape((n_b, 4))
+        q = _sub2(ws, o, n_b, 4)
         o += 4 * n_b
-        inv_i = ws[o : o + 9 * n_b].reshape((n_b, 3, 3))
+        inv_i = _sub3(ws, o, n_b, 3, 3)
         o += 9 * n_b
         inv_m = ws[o : o + n_b]
         o += n_b
@@ -639,23 +670,23 @@ if HAVE_NUMBA:
         o += n_b
         wsum = ws[o : o + n_b]
         o += n_b
-        nsum = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        nsum = _sub2(ws, o, n_b, 3)
         o += 3 * n_b
         cnt = ws[o : o + n_b]
         o += n_b
-        fb_force = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        fb_force = _sub2(ws, o, n_b, 3)
         o += 3 * n_b
-        fb_torque = ws[o : o + 3 * n_b].reshape((n_b, 3))
+        fb_torque = _sub2(ws, o, n_b, 3)
         o += 3 * n_b
         vsub_body = ws[o : o + n_b]
         o += n_b
         cmin = ws[o : o + n_b]  # most negative approach speed per body
         o += n_b
-        mc = ws[o : o + 16 * m_s].reshape((m_s, 16))
+        mc = _sub2(ws, o, m_s, 16)
         o += 16 * m_s
         inside = ws[o : o + m_s]
         o += m_s
-        cen = ws[o : o + 3 * m_s].reshape((m_s, 3))
+        cen = _sub2(ws, o, m_s, 3)
         o += 3 * m_s
         rad = ws[o : o + m_s]
         o += m_s
@@ -673,13 +704,13 @@ if HAVE_NUMBA:
         o += m_s
         vn0 = ws[o : o + m_s]
         o += m_s
-        ra = ws[o : o + 3 * nc].reshape((nc, 3))
+        ra = _sub2(ws, o, nc, 3)
         o += 3 * nc
-        rb = ws[o : o + 3 * nc].reshape((nc, 3))
+        rb = _sub2(ws, o, nc, 3)
         o += 3 * nc
-        cn = ws[o : o + 3 * nc].reshape((nc, 3))
+        cn = _sub2(ws, o, nc, 3)
         o += 3 * nc
-        vs = ws[o : o + 3 * nc].reshape((nc, 3))
+        vs = _sub2(ws, o, nc, 3)
         o += 3 * nc
         target = ws[o : o + nc]
         o += nc
@@ -689,8 +720,20 @@ if HAVE_NUMBA:
         o += nc
         ppen = ws[o : o + max(n_pair, 1)]
         o += max(n_pair, 1)
-        feat = ws[o : o + 16 * 7].reshape((16, 7))
+        feat = _sub2(ws, o, 16, 7)
         o += 16 * 7
+        tri = _sub2(ws, o, 20, 18)
+        o += 20 * 18
+        n_v = np.int64(cfg[_NV])
+        n_w = np.int64(cfg[_NW])
+        memo = _sub2(ws, o, 1 + 2 * n_w, n_v)
+        o += (1 + 2 * n_w) * n_v
+        wt = ws[o : o + 2 * n_w]
+        o += 2 * n_w
+        for k in range(n_v):
+            memo[0, k] = 0.0
+        # the contact spheres' mesh normals are pushed only at contacts
+        want_n = contact_mode or buoy
         solve_ws = ws[o : o + 9 * nc + 7 * n_b]
         o += 9 * nc + 7 * n_b
         on = np.empty(nc, np.bool_)
@@ -745,6 +788,9 @@ if HAVE_NUMBA:
         # 2. substeps
         for s in range(s_n):
             ts = t[0] + s * h
+            for e in range(n_w):
+                wt[e] = math.sin(wv[3][e] * ts)
+                wt[n_w + e] = math.cos(wv[3][e] * ts)
             for i in range(n_b):
                 a = 1.0 if act[i] else 0.0
                 inv_m[i] = a / mass[i]
@@ -783,15 +829,17 @@ if HAVE_NUMBA:
                 cen[k, 1] = x[bi, 1] + oy_
                 cen[k, 2] = x[bi, 2] + oz_
                 rad[k] = s_rad[bi, ki]
-                ins = _sphere_contact(g, wv, cfg, cfgf, ts, cen[k], rad[k], feat, mc[k])
+                ins = _sphere_contact(
+                    g, wv, cfg, cfgf, ts, cen[k], rad[k], feat, tri, mc[k], want_n, memo, wt
+                )
                 inside[k] = 1.0 if ins else 0.0
             for k in range(m_s):
                 bi = sb[k]
                 r = rad[k]
                 pen = mc[k, 0]
-                real = act[bi] and inside[k] != 0
-                water_solid = real and sinking[bi] == 0 and not buoy
-                use_f = real and not water_solid
+                real = act[bi] & (inside[k] != 0)
+                water_solid = real & (sinking[bi] == 0) & (not buoy)
+                use_f = real & (not water_solid)
                 if use_f:
                     pen_c[k] = floor_y + r - cen[k, 1]
                     cn[k, 0], cn[k, 1], cn[k, 2] = 0.0, 1.0, 0.0
@@ -802,9 +850,9 @@ if HAVE_NUMBA:
                     cn[k, 0], cn[k, 1], cn[k, 2] = mc[k, 1], mc[k, 2], mc[k, 3]
                     px_, py_, pz_ = mc[k, 4], mc[k, 5], mc[k, 6]
                     vs[k, 0], vs[k, 1], vs[k, 2] = mc[k, 7], mc[k, 8], mc[k, 9]
-                on[k] = (water_solid or use_f) and pen_c[k] > 0
+                on[k] = (water_solid | use_f) & (pen_c[k] > 0)
                 # flags kept in the contact arrays' spare slots: water_on, water_solid
-                water_on = on[k] and water_solid
+                water_on = on[k] & water_solid
                 target[k] = 1.0 if water_on else 0.0  # temporarily: water_on
                 mu[k] = 1.0 if water_solid else 0.0  # temporarily: water_solid
                 ra[k, 0], ra[k, 1], ra[k, 2] = px_ - x[bi, 0], py_ - x[bi, 1], pz_ - x[bi, 2]
@@ -824,7 +872,7 @@ if HAVE_NUMBA:
                     fb_torque[bi, 1] += ty
                     fb_torque[bi, 2] += tz
                     vsub_body[bi] += vsub[k]
-                if sink and pen > r and real:
+                if sink & (pen > r) & real:
                     drag_under[bi] = 1.0
             for i in range(n_b):
                 if buoy:
@@ -879,7 +927,7 @@ if HAVE_NUMBA:
                 nx_, ny_, nz_ = dx / dist, dy / dist, dz / dist
                 pp = rad[sa] + rad[sb2] - dist
                 ppen[p] = pp
-                on[k] = act[ia] and act[ib] and pp > 0
+                on[k] = act[ia] & act[ib] & (pp > 0)
                 off = rad[sb2] - 0.5 * pp
                 ptx = cen[sb2, 0] + nx_ * off
                 pty = cen[sb2, 1] + ny_ * off
@@ -905,7 +953,7 @@ if HAVE_NUMBA:
                 any_mine = False
                 rise = -np.inf
                 for k in range(m_s):
-                    if sb[k] == player and solid_f[k] != 0 and mc[k, 0] > -PLAYER_HOVER:
+                    if (sb[k] == player) & (solid_f[k] != 0) & (mc[k, 0] > -PLAYER_HOVER):
                         any_mine = True
                         rise = max(rise, vs[k, 1])
                 if any_mine:
@@ -936,7 +984,7 @@ if HAVE_NUMBA:
                 dmax[sb[k]] = max(dmax[sb[k]], depth)
             for k in range(m_s):
                 bi = sb[k]
-                if pen_c[k] >= dmax[bi] and pen_c[k] > 0:
+                if (pen_c[k] >= dmax[bi]) & (pen_c[k] > 0):
                     wsum[bi] += 1.0
                     nsum[bi, 0] += cn[k, 0]
                     nsum[bi, 1] += cn[k, 1]
@@ -965,7 +1013,7 @@ if HAVE_NUMBA:
             for k in range(m_s):
                 bi = sb[k]
                 wo_ = water_on_f[k] != 0
-                if wo_ or vsub[k] > 0:
+                if wo_ | (vsub[k] > 0):
                     touched_now[bi] = 1.0
                 lam_sum[k] += lam[k] if wo_ else 0.0
                 vsub_sum[k] += vsub[k]
@@ -990,7 +1038,7 @@ if HAVE_NUMBA:
                     f = lam_sum[k] / dt[0]
                 frc[k] = f if act[bi] else 0.0
             n_push = m_s
-            cq = _surface(g, wv, cfg, cfgf, t[0], cpoint[0], cpoint[2], 2)
+            cq = _surface(g, wv, cfg, cfgf, t[0], cpoint[0], cpoint[2], 2, True)
         else:
             for i in range(n_b):
                 cmin[i] = 0.0
@@ -1000,7 +1048,7 @@ if HAVE_NUMBA:
                 bi = pb[j]
                 px_ = x[bi, 0] + poff[j]
                 pz_ = x[bi, 2]
-                sq = _surface(g, wv, cfg, cfgf, t[0] + dt[0], px_, pz_, 2)
+                sq = _surface(g, wv, cfg, cfgf, t[0] + dt[0], px_, pz_, 2, True)
                 pts[j, 0], pts[j, 1], pts[j, 2] = px_, sq[7], pz_
                 nrm[j, 0], nrm[j, 1], nrm[j, 2] = sq[8], sq[9], sq[10]
                 pusher = touchedo[bi] or bi == player
@@ -1012,7 +1060,7 @@ if HAVE_NUMBA:
                     impact = abs(mass[bi] * cmin[bi])
                 frc[j] = mass[bi] * gravity[0] + impact if ok else 0.0
             n_push = k_p
-            cq = _surface(g, wv, cfg, cfgf, t[0] + dt[0], cpoint[0], cpoint[2], 2)
+            cq = _surface(g, wv, cfg, cfgf, t[0] + dt[0], cpoint[0], cpoint[2], 2, True)
         off = force_offset[0] - CLICK_OFFSET
         pts[n_push, 0] = cpoint[0] - off * cq[8]
         pts[n_push, 1] = cq[7] - off * cq[9]
@@ -1152,7 +1200,7 @@ if HAVE_NUMBA:
             _view(_data(rets, 7), (k_out, 3), like),
             _view(_data(rets, 8), (k_out, 3), like),
             _view(_data(rets, 9), (k_out,), like),
-            _view(_data(rets, 10), (work_size(n_b, m_s, n_pair),), _F64),
+            _view(_data(rets, 10), (work_size(n_b, m_s, n_pair, n_v, n_w),), _F64),
         )
         return 0
 
@@ -1188,19 +1236,48 @@ _HANDLERS: dict = {}
 _REGISTERED: set[str] = set()
 
 
+_FAILED: list[str] = []  # why compiling the kernel failed, if it did (then JAX runs)
+
+
 def supported(scene) -> bool:
-    """Whether the native kernel serves this scene now (else the JAX reference runs)."""
+    """Whether the native kernel serves this scene now (else the JAX reference runs): numba
+    is there and not switched off, JAX runs on the CPU (the call is an XLA CPU custom call;
+    on other backends the JAX code runs there), the scene has bodies on a grid of at least
+    4 x 4 vertices, and the kernel compiled."""
     import jax
 
     nx, nz = scene.mesh.shape
-    return (
+    ft = np.dtype(scene.initial.position.dtype)
+    if not (
         enabled()
+        and not _FAILED
         and jax.default_backend() == "cpu"
         and scene.bodies.n >= 1
         and nx >= 4
         and nz >= 4
-        and np.dtype(scene.initial.position.dtype) in (np.float32, np.float64)
-    )
+        and ft in (np.float32, np.float64)
+    ):
+        return False
+    try:
+        _target(ft)
+    except Exception as err:  # pragma: no cover - a broken numba / LLVM install
+        import warnings
+
+        _FAILED.append(f"{type(err).__name__}: {err}")
+        warnings.warn(
+            f"jaxwater: the native bodies kernel did not compile ({_FAILED[0]}); scenes "
+            "run on the JAX path (same results, slower)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return False
+    return True
+
+
+def warm(dtypes=("float32",)) -> None:
+    """Compile (or load from numba's disk cache) the kernel for these dtypes now."""
+    for ft in dtypes:
+        _target(np.dtype(ft))
 
 
 def _target(ft) -> str:
@@ -1314,7 +1391,10 @@ def _call(scene, rest, rows, bs, t, ctrl):
         sd((k_out, 3), ft),
         sd((k_out,), ft),
         # float64 scratch, declared as int32 pairs (float64 needs jax_enable_x64)
-        sd((2 * _work_size_py(n_b, m_s, len(pairs)),), np.int32),
+        sd(
+            (2 * _work_size_py(n_b, m_s, len(pairs), mesh.n_vertices, scene.waves.n_waves),),
+            np.int32,
+        ),
     ]
     out = jax.ffi.ffi_call(_target(ft), shapes, vmap_method="sequential")(*args)
     x, q, v, w, act, touched, in_contact, pts, nrm, frc, _ = out
@@ -1351,3 +1431,12 @@ def bodies_phase(reference, scene, rest, rows, bs, t, ctrl):
         return jax.jvp(lambda *ls: reference(*whole(ls)), primals, tangents)
 
     return native(*leaves)
+
+
+if __name__ == "__main__":  # `python -m jaxwater._native`: warm the cache (make does this)
+    import sys
+    import time
+
+    t0 = time.perf_counter()
+    warm(sys.argv[1:] or ("float32",))
+    print(f"jaxwater: native bodies kernel ready in {time.perf_counter() - t0:.1f} s")

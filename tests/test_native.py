@@ -1,0 +1,194 @@
+"""The native bodies kernel (`jaxwater._native`) against its JAX reference.
+
+`scene._bodies_phase` (JAX) is the rule; the numba kernel called through XLA's FFI must give
+the same new body states and the same pushes on the water, state by state, over whole runs,
+in float32 and float64, under vmap, and with the reference's derivatives.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxwater import _native
+from jaxwater import bodies as B
+from jaxwater import scene as S
+from jaxwater._water import _rest_rows, _to_rows
+
+N_STEPS = 120
+
+
+def _controls(n: int) -> S.Controls:
+    """Push right, turn, stop; a click on the water and a click on a body (the player)."""
+    move = np.zeros((n, 2))
+    move[5:50, 0] = 1.0
+    move[50:80, 1] = 0.7
+    c = S.Controls(jnp.asarray(move, jnp.float32), jnp.zeros((n, 3)), jnp.zeros((n,)))
+    c = c.with_click(30, (2.0, 0.0, 3.0), 40.0, n=4)
+    return c.with_click(60, (0.0, 0.0, -6.0), 30.0, n=3)
+
+
+def _scenes():
+    heavy = B.sphere(30.0, 0.5, (4.0, 0.9, 4.0))  # m g = 294 > spring 20: sinks
+    light = B.sphere(density=0.5, radius=0.6, position=(-4.0, 0.8, 5.0))
+    return {
+        "paper, both bodies": S.paper_pool(body="both"),
+        "contact mode, no waves": S.paper_pool(body="both", push_mode="contact", waves=False),
+        "sink rule": S.paper_pool(body="small", extra=[heavy], sink=True),
+        "buoyancy": S.paper_pool(body="small", extra=[light], buoyancy=True),
+        "box, capsule, 1 substep": S.paper_pool(
+            body="large",
+            extra=[B.box(1.0, (0.5, 0.4, 0.6), (-3.0, 1.0, 2.0)), B.sphere(1.0, 0.5, (1, 1, 1))],
+            substeps=1,
+        ),
+    }
+
+
+SCENES = _scenes()
+
+
+def _reference_states(scene, n=N_STEPS):
+    with _native.use_native(False):
+        jax.clear_caches()
+        _, states = S.simulate(scene, _controls(n), record="state")
+    jax.clear_caches()
+    return states
+
+
+@eqx.filter_jit
+def _both(scene, state, ctrl):
+    scene = S._checked_scene(scene)
+    rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
+    args = (scene, rest, _to_rows(state.water), state.bodies, state.t, ctrl)
+    return S._bodies_phase(*args), _native._call(*args)
+
+
+def _assert_close(ref, nat, atol, what):
+    for path, a, b in zip(
+        jax.tree_util.tree_leaves_with_path(ref), jax.tree.leaves(ref), jax.tree.leaves(nat)
+    ):
+        name = jax.tree_util.keystr(path[0]) + f" ({what})"
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.shape == b.shape and a.dtype == b.dtype, name
+        if a.dtype == bool:
+            np.testing.assert_array_equal(a, b, err_msg=name)
+        else:
+            scale = max(1.0, float(np.max(np.abs(a), initial=0.0)))
+            np.testing.assert_allclose(b, a, rtol=0, atol=atol * scale, err_msg=name)
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_one_step_matches_the_reference_state_by_state(name):
+    scene = SCENES[name]
+    # the states come from a native run (quick to compile); each one is then stepped by both
+    with _native.use_native(True):
+        _, states = S.simulate(scene, _controls(N_STEPS), record="state")
+    ctrls = _controls(N_STEPS)
+    checked = 0
+    for k in range(0, N_STEPS, 7):
+        state = jax.tree.map(lambda a, k=k: a[k], states)
+        ctrl = (ctrls.move[k], ctrls.click_points[k], ctrls.click_forces[k])
+        ref, nat = _both(scene, state, ctrl)
+        # A push of zero force does nothing to the water (the step is linear in the forces),
+        # so where it points is not part of the result; e.g. a sphere off the pool's edge
+        # gets a zero push at a point on the clamped edge cells.
+        used = (np.asarray(ref[3]) != 0) | (np.asarray(nat[3]) != 0)
+        ref = (ref[0], ref[1][used], ref[2][used], ref[3])
+        nat = (nat[0], nat[1][used], nat[2][used], nat[3])
+        _assert_close(ref, nat, 2e-5, f"{name}, step {k}")
+        checked += 1
+    # the runs really exercise contacts: bodies touched the water and pushed it
+    last = jax.tree.map(lambda a: a[-1], states)
+    assert bool(np.any(np.asarray(last.bodies.touched))), name
+    assert checked == len(range(0, N_STEPS, 7))
+
+
+def test_whole_run_matches_the_reference():
+    scene = SCENES["paper, both bodies"]
+    n = 300
+    ref = _reference_states(scene, n)
+    with _native.use_native(True):
+        _, nat = S.simulate(scene, _controls(n), record="state")
+    jax.clear_caches()
+    p_ref, p_nat = np.asarray(ref.bodies.position), np.asarray(nat.bodies.position)
+    moved = np.abs(p_ref[-1] - p_ref[0]).max()
+    assert moved > 1.0  # the player crossed the pool
+    np.testing.assert_allclose(p_nat, p_ref, rtol=0, atol=1e-3)
+    np.testing.assert_allclose(
+        np.asarray(nat.water.displacement), np.asarray(ref.water.displacement), atol=1e-4
+    )
+
+
+def test_float64_matches_the_reference(x64):
+    scene = S.paper_pool(body="both")
+    assert scene.initial.position.dtype == jnp.float64
+    ref = _reference_states(scene, 60)
+    with _native.use_native(True):
+        _, nat = S.simulate(scene, _controls(60), record="state")
+    jax.clear_caches()
+    np.testing.assert_allclose(
+        np.asarray(nat.bodies.position), np.asarray(ref.bodies.position), rtol=0, atol=1e-9
+    )
+
+
+def _program_text(scene, native: bool) -> str:
+    with _native.use_native(native):
+        jax.clear_caches()
+        low = S._simulate.lower(scene, S.Controls.idle(3), scene.initial_state(), 3, 1, None)
+        text = low.as_text()
+    jax.clear_caches()
+    return text
+
+
+def test_the_kernel_is_one_custom_call_and_can_be_switched_off():
+    scene = SCENES["paper, both bodies"]
+    assert _native.supported(scene)
+    assert "jaxwater_bodies_float32" in _program_text(scene, True)
+    assert "jaxwater_bodies" not in _program_text(scene, False)
+
+
+def test_gradient_is_the_references(monkeypatch):
+    """custom_jvp: derivatives come from the JAX reference, so they equal the JAX path's."""
+    scene = S.paper_pool(body="small")
+    controls = S.Controls.idle(40)
+
+    def sag(spring, native):
+        with _native.use_native(native):
+            sc = scene.replace(params=scene.params.replace(spring=spring))
+            final, _ = S.simulate(sc, controls, record=None)
+            return final.bodies.position[1, 1]
+
+    spring = jnp.asarray(20.0)
+    g_nat = jax.grad(lambda s: sag(s, True))(spring)
+    jax.clear_caches()
+    g_ref = jax.grad(lambda s: sag(s, False))(spring)
+    jax.clear_caches()
+    assert np.isfinite(float(g_ref)) and float(g_ref) != 0.0
+    np.testing.assert_allclose(float(g_nat), float(g_ref), rtol=1e-5)
+    # and the native primal agrees with a finite difference of itself
+    eps = 0.5
+    fd = (float(sag(spring + eps, True)) - float(sag(spring - eps, True))) / (2 * eps)
+    jax.clear_caches()
+    np.testing.assert_allclose(float(g_nat), fd, rtol=0.05)
+
+
+def test_vmap_over_springs_matches_the_reference():
+    scene = S.paper_pool(body="small")
+    controls = S.Controls.idle(30)
+    springs = jnp.asarray([10.0, 20.0, 40.0])
+
+    def final_y(spring):
+        sc = scene.replace(params=scene.params.replace(spring=spring))
+        return S.simulate(sc, controls, record=None)[0].bodies.position[:, 1]
+
+    with _native.use_native(True):
+        nat = jax.vmap(final_y)(springs)
+    jax.clear_caches()
+    with _native.use_native(False):
+        ref = jax.vmap(final_y)(springs)
+    jax.clear_caches()
+    np.testing.assert_allclose(np.asarray(nat), np.asarray(ref), atol=1e-4)
+    assert float(nat[0, 1]) < float(nat[2, 1])  # the softer water sags more
