@@ -1,27 +1,29 @@
-"""The bodies' part of a scene step as one native kernel, called from XLA through its FFI.
+"""A whole scene step (bodies and water) as one native kernel, called from XLA through its FFI.
 
 Why: on XLA CPU every unfused op of a compiled program costs about a third of a
-microsecond, and the rigid-body half of a scene step (the mesh collider, the contact solver,
-the pushes; `jaxwater.scene._bodies_phase`) is about 500 small ops for the paper pool: about
-90 % of a step (benchmarks/bench_bodies.py). The same rule written as scalar loops, compiled
-with numba and called as one XLA custom call, replaces all of them.
+microsecond, and a scene step of the paper pool in JAX is about 500 small ops (the mesh
+collider, the contact solver and the pushes of `jaxwater.scene._bodies_phase`, then the
+water step): the ops' overhead, not their arithmetic, set its speed
+(benchmarks/bench_bodies.py). The same rule written as scalar loops, compiled with numba and
+called as one XLA custom call per step, replaces all of them.
 
 What stays the same:
-- The rule. `bodies_phase` computes exactly what `jaxwater.scene._bodies_phase` computes (the
-  JAX version stays the reference; tests/test_native.py compares them state by state and
-  over whole runs). Arithmetic inside the kernel is float64; inputs and outputs keep the
+- The rule. `scene_step` computes what `jaxwater.scene._step_reference` computes; the JAX
+  code stays the reference (tests/test_native.py steps both from the same states and runs
+  both over whole scenes). Arithmetic inside the kernel is float64, the water's velocity
+  sums are kept in the scene's dtype as in the JAX step, and inputs and outputs keep the
   scene's dtype.
-- Everything around it: the call sits inside the same jit-compiled `lax.scan`, and the water
-  step after it is still jaxwater's JAX kernel.
+- Everything around it: the call sits inside the same jit-compiled `lax.scan`.
 - Differentiability: the call is a `jax.custom_jvp` whose derivative rule is the JAX
-  reference's (`jax.jvp` of `_bodies_phase`), so `jax.grad`, `jax.jvp` and `jax.linearize`
-  of `simulate` give the same derivatives as before. Only the undifferentiated primal runs
-  natively; under differentiation the primal comes from the JAX reference too.
+  reference's (`jax.jvp` of `_step_reference`), so `jax.grad`, `jax.jvp` and
+  `jax.linearize` of `simulate` give the same derivatives as before. Only the
+  undifferentiated primal runs natively; under differentiation the primal comes from the
+  JAX reference too.
 - vmap works (one native call per batch element).
 
 ``JAXWATER_NATIVE=0`` in the environment (read when a scene step is traced) selects the JAX
-reference everywhere; `use_native` does the same from Python. Without numba installed the
-JAX path is used.
+reference everywhere; `use_native` does the same from Python. Without numba, on a non-CPU
+backend, or if the kernel fails to compile (a warning says so), the JAX path runs.
 """
 
 from __future__ import annotations
@@ -102,8 +104,10 @@ PLAYER_HOVER = 0.15
 PLAYER_CLIMB = 0.5
 BOUNCE_THRESHOLD = 1.0
 BETA, SLOP = 0.4, 0.002
-N_ARGS = 50  # inputs of the custom call, in `_call`'s order
-N_RETS = 11  # outputs (x, q, v, w, active, touched, in_contact, points, normals, forces, work)
+TINY_R2 = 1e-12  # jaxwater._water._TINY_R2: a push this close to a vertex pushes along its normal
+N_ARGS = 51  # inputs of the custom call, in `_call`'s order
+N_RETS = 17  # outputs: x, q, v, w, active, touched, in_contact, points, normals, forces, work,
+# and the 6 new water rows
 
 
 def _work_size_py(n_b, m_s, n_pair, n_v, n_w):
@@ -1086,6 +1090,55 @@ if HAVE_NUMBA:
             for e in range(4):
                 qo[i, e] = q[i, e]
 
+    @_jit
+    def _water_step(g, pts, nrm, frc, spring, damping, force_offset, dt, out, ft):
+        """DESIGN.md's water step (`jaxwater._water._step_rows`) with the pushes just
+        computed: Eq. 1 velocity changes, then springs and damping. out: the 6 new rows.
+
+        In the scene's dtype ft, as the JAX step: each push is one loop over the vertices,
+        without branches, which LLVM vectorises (float64 square roots and divisions there
+        cost 4x float32's); a push of zero force adds exactly nothing, so it is skipped."""
+        ux, uy, uz, vx, vy, vz = g[3], g[4], g[5], g[6], g[7], g[8]
+        rx, ry, rz = g[0], g[1], g[2]
+        oux, ouy, ouz, ovx, ovy, ovz = out
+        n_v = ux.shape[0]
+        for i in range(n_v):
+            ovx[i] = vx[i]
+            ovy[i] = vy[i]
+            ovz[i] = vz[i]
+        fo = force_offset[0]
+        h = dt[0]
+        one = ft(1.0)
+        tiny_r2 = ft(TINY_R2)
+        for kk in range(frc.shape[0]):
+            f_dt = frc[kk] * h
+            if f_dt == 0.0:
+                continue
+            n0, n1, n2 = nrm[kk, 0], nrm[kk, 1], nrm[kk, 2]
+            q0, q1, q2 = pts[kk, 0] + fo * n0, pts[kk, 1] + fo * n1, pts[kk, 2] + fo * n2
+            t0, t1, t2 = -n0 * f_dt, -n1 * f_dt, -n2 * f_dt
+            for i in range(n_v):
+                dx = (rx[i] + ux[i]) - q0
+                dy = (ry[i] + uy[i]) - q1
+                dz = (rz[i] + uz[i]) - q2
+                r2 = dx * dx + dy * dy + dz * dz
+                tiny = r2 < tiny_r2
+                w = one + r2
+                sc = f_dt / math.sqrt((one if tiny else r2) * w * w)
+                ovx[i] += t0 if tiny else dx * sc
+                ovy[i] += t1 if tiny else dy * sc
+                ovz[i] += t2 if tiny else dz * sc
+        ks = spring[0] * h
+        damp = one - damping[0] * h
+        for i in range(n_v):
+            a = (ovx[i] - ux[i] * ks) * damp
+            b = (ovy[i] - uy[i] * ks) * damp
+            c = (ovz[i] - uz[i] * ks) * damp
+            ovx[i], ovy[i], ovz[i] = a, b, c
+            oux[i] = ux[i] + a * h
+            ouy[i] = uy[i] + b * h
+            ouz[i] = uz[i] + c * h
+
     work_size = _jit(_work_size_py)
 
     # ------------------------------------------------------------------- the FFI handler
@@ -1202,6 +1255,25 @@ if HAVE_NUMBA:
             _view(_data(rets, 9), (k_out,), like),
             _view(_data(rets, 10), (work_size(n_b, m_s, n_pair, n_v, n_w),), _F64),
         )
+        _water_step(
+            g,
+            _view(_data(rets, 7), (k_out, 3), like),
+            _view(_data(rets, 8), (k_out, 3), like),
+            _view(_data(rets, 9), (k_out,), like),
+            _view(_data(args, 33), one, like),
+            _view(_data(args, 50), one, like),
+            _view(_data(args, 34), one, like),
+            _view(_data(args, 35), one, like),
+            (
+                _view(_data(rets, 11), (n_v,), like),
+                _view(_data(rets, 12), (n_v,), like),
+                _view(_data(rets, 13), (n_v,), like),
+                _view(_data(rets, 14), (n_v,), like),
+                _view(_data(rets, 15), (n_v,), like),
+                _view(_data(rets, 16), (n_v,), like),
+            ),
+            like,
+        )
         return 0
 
 
@@ -1293,7 +1365,7 @@ def _target(ft) -> str:
 
 
 def _call(scene, rest, rows, bs, t, ctrl):
-    """The custom call itself: returns what `jaxwater.scene._bodies_phase` returns."""
+    """The custom call itself: returns what `jaxwater.scene._step_reference` returns."""
     import jax
     import jax.numpy as jnp
 
@@ -1376,6 +1448,7 @@ def _call(scene, rest, rows, bs, t, ctrl):
         *(a(v) for v in (bd.mass, bd.inertia, bd.restitution, bd.friction)),
         *(a(v) for v in (bd.bounding_radius, bd.volume)),
         *(a(v) for v in (bd.sphere_offset, bd.sphere_radius, bd.sphere_volume)),
+        a(prm.damping),
     ]
     assert len(args) == N_ARGS
     sd = jax.ShapeDtypeStruct
@@ -1395,9 +1468,10 @@ def _call(scene, rest, rows, bs, t, ctrl):
             (2 * _work_size_py(n_b, m_s, len(pairs), mesh.n_vertices, scene.waves.n_waves),),
             np.int32,
         ),
+        *(sd((mesh.n_vertices,), ft) for _ in range(6)),  # the water's new rows
     ]
     out = jax.ffi.ffi_call(_target(ft), shapes, vmap_method="sequential")(*args)
-    x, q, v, w, act, touched, in_contact, pts, nrm, frc, _ = out
+    x, q, v, w, act, touched, in_contact, pts, nrm, frc, _ = out[:11]
     nbs = BodyState(
         position=x,
         orientation=q,
@@ -1407,12 +1481,13 @@ def _call(scene, rest, rows, bs, t, ctrl):
         touched=touched,
         in_contact=in_contact,
     )
-    return nbs, pts, nrm, frc
+    return tuple(out[11:]), nbs, pts, nrm, frc
 
 
-def bodies_phase(reference, scene, rest, rows, bs, t, ctrl):
-    """`reference(scene, rest, rows, bs, t, ctrl)` (jaxwater.scene._bodies_phase) computed by
-    the native kernel, with the reference's derivatives (a custom JVP)."""
+def scene_step(reference, scene, rest, rows, bs, t, ctrl):
+    """`reference(scene, rest, rows, bs, t, ctrl)` (jaxwater.scene._step_reference: new rows,
+    BodyState, push points, normals, forces) computed by the native kernel, with the
+    reference's derivatives (a custom JVP)."""
     import equinox as eqx
     import jax
 

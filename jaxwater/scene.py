@@ -648,23 +648,29 @@ def _substep(scene: Scene, pos_rows, vel_rows, ts, h, bs, ext, sinking):
 def _step(scene: Scene, rest, carry, ctrl):
     """One scene step (see the module docstring). carry = (water rows, BodyState, t).
 
-    The bodies' part runs as one native call where `jaxwater._native` serves the scene
-    (the same rule, with this module's JAX code as its derivative), else as JAX code."""
+    The whole step runs as one native call where `jaxwater._native` serves the scene (the
+    same rule, with `_step_reference` as its derivative), else as `_step_reference`."""
     rows, bs, t = carry
     if _native.supported(scene):
-        nbs, pts, nrm, frc = _native.bodies_phase(_bodies_phase, scene, rest, rows, bs, t, ctrl)
+        rows, nbs, _, _, frc = _native.scene_step(_step_reference, scene, rest, rows, bs, t, ctrl)
     else:
-        nbs, pts, nrm, frc = _bodies_phase(scene, rest, rows, bs, t, ctrl)
-    # The water step itself is jaxwater.step's rule (the same kernel), on (V,) rows.
-    rows = _step_rows(scene.params, rest, rows, Pushes(pts, nrm, frc))
+        rows, nbs, _, _, frc = _step_reference(scene, rest, rows, bs, t, ctrl)
     return (rows, nbs, t + scene.params.dt), frc
+
+
+def _step_reference(scene: Scene, rest, rows, bs: BodyState, t, ctrl):
+    """One scene step in JAX: the bodies (`_bodies_phase`), then the water step with their
+    pushes (jaxwater.step's rule, the same kernel, on (V,) rows). Returns (new rows, new
+    `BodyState`, push points, push normals, push forces)."""
+    nbs, pts, nrm, frc = _bodies_phase(scene, rest, rows, bs, t, ctrl)
+    rows = _step_rows(scene.params, rest, rows, Pushes(pts, nrm, frc))
+    return rows, nbs, pts, nrm, frc
 
 
 def _bodies_phase(scene: Scene, rest, rows, bs: BodyState, t, ctrl):
     """Steps 1-3 of the module docstring and leaving the pool: everything of a scene step but
     the water step. Returns the new `BodyState` and the pushes on the water (points (K, 3),
-    normals (K, 3), forces (K,); the click is the last one). The JAX reference of
-    `jaxwater._native`'s kernel."""
+    normals (K, 3), forces (K,); the click is the last one)."""
     move, cpoint, cforce = ctrl
     prm = scene.params
     bd = scene.bodies

@@ -1,8 +1,8 @@
-"""The native bodies kernel (`jaxwater._native`) against its JAX reference.
+"""The native scene-step kernel (`jaxwater._native`) against its JAX reference.
 
-`scene._bodies_phase` (JAX) is the rule; the numba kernel called through XLA's FFI must give
-the same new body states and the same pushes on the water, state by state, over whole runs,
-in float32 and float64, under vmap, and with the reference's derivatives.
+`scene._step_reference` (JAX) is the rule; the numba kernel called through XLA's FFI must
+give the same water rows, body states and pushes on the water, state by state, over whole
+runs, in float32 and float64, under vmap, and with the reference's derivatives.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def _both(scene, state, ctrl):
     scene = S._checked_scene(scene)
     rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
     args = (scene, rest, _to_rows(state.water), state.bodies, state.t, ctrl)
-    return S._bodies_phase(*args), _native._call(*args)
+    return S._step_reference(*args), _native._call(*args)
 
 
 def _assert_close(ref, nat, atol, what):
@@ -95,9 +95,9 @@ def test_one_step_matches_the_reference_state_by_state(name):
         # A push of zero force does nothing to the water (the step is linear in the forces),
         # so where it points is not part of the result; e.g. a sphere off the pool's edge
         # gets a zero push at a point on the clamped edge cells.
-        used = (np.asarray(ref[3]) != 0) | (np.asarray(nat[3]) != 0)
-        ref = (ref[0], ref[1][used], ref[2][used], ref[3])
-        nat = (nat[0], nat[1][used], nat[2][used], nat[3])
+        used = (np.asarray(ref[4]) != 0) | (np.asarray(nat[4]) != 0)
+        ref = (*ref[:2], ref[2][used], ref[3][used], ref[4])
+        nat = (*nat[:2], nat[2][used], nat[3][used], nat[4])
         _assert_close(ref, nat, 2e-5, f"{name}, step {k}")
         checked += 1
     # the runs really exercise contacts: bodies touched the water and pushed it
@@ -141,6 +141,22 @@ def _program_text(scene, native: bool) -> str:
         text = low.as_text()
     jax.clear_caches()
     return text
+
+
+def test_the_kernels_constants_are_the_scenes():
+    from jaxwater import _water
+
+    for name in (
+        "PLAYER_SPEED",
+        "MAX_VELOCITY_CHANGE",
+        "CLICK_OFFSET",
+        "PLAYER_HOVER",
+        "PLAYER_CLIMB",
+        "BOUNCE_THRESHOLD",
+    ):
+        assert getattr(_native, name) == getattr(S, name), name
+    assert (_native.BETA, _native.SLOP) == (S._BETA, S._SLOP)
+    assert _native.TINY_R2 == _water._TINY_R2
 
 
 def test_the_kernel_is_one_custom_call_and_can_be_switched_off():
