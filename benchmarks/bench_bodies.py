@@ -1,5 +1,8 @@
 """Scene speed: steps/s of the paper pool with 3 and 16 bodies, beside the water-only rollout.
 
+A scene step runs as one native custom call (jaxwater._native); the row marked "JAX path"
+is the same scene with JAXWATER_NATIVE=0 (the JAX reference, ~500 XLA kernels a step).
+
 Everything in one run (ratios hold on a shared, noisy machine); medians of repeats. Target
 from issue 3: the paper pool with 3 bodies at >= 20,000 steps/s on 2 cores (400x real time
 at 50 Hz). Run: python benchmarks/bench_bodies.py  (or python benchmarks/run.py).
@@ -16,6 +19,7 @@ import numpy as np
 from _timing import REPEATS, Steal, median_time
 
 import jaxwater as jw
+from jaxwater import _native
 from jaxwater import bodies as B
 from jaxwater import scene as S
 
@@ -109,19 +113,32 @@ def main() -> list[dict]:
         cases = [
             ("water only (jaxwater.rollout)", 0, 6, base, comp, None),
         ]
-        for name, scene in [
-            ("paper pool, 3 bodies, paper mode", S.paper_pool(body="both")),
-            ("paper pool, 3 bodies, paper mode, 1 substep", S.paper_pool(body="both", substeps=1)),
-            ("paper pool, 3 bodies, contact mode", S.paper_pool(body="both", push_mode="contact")),
-            ("paper pool, 16 bodies, paper mode", sixteen_bodies()),
+        for name, scene, native in [
+            ("paper pool, 3 bodies, paper mode", S.paper_pool(body="both"), True),
+            ("paper pool, 3 bodies, paper mode, JAX path", S.paper_pool(body="both"), False),
+            (
+                "paper pool, 3 bodies, paper mode, 1 substep",
+                S.paper_pool(body="both", substeps=1),
+                True,
+            ),
+            (
+                "paper pool, 3 bodies, contact mode",
+                S.paper_pool(body="both", push_mode="contact"),
+                True,
+            ),
+            ("paper pool, 16 bodies, paper mode", sixteen_bodies(), True),
         ]:
             k = (
                 len(scene.bodies.push_slots)
                 if scene.push_mode == "paper"
                 else len(scene.bodies.sphere_slots)
             ) + 1
-            sps, c = scene_case(scene)
-            cases.append((name, scene.n_bodies, k, sps, c, kernels_per_step(scene)))
+            with _native.use_native(native):
+                jax.clear_caches()  # the switch acts when a step is traced
+                sps, c = scene_case(scene)
+                kern = kernels_per_step(scene)
+            jax.clear_caches()
+            cases.append((name, scene.n_bodies, k, sps, c, kern))
     for name, n, k, sps, c, kern in cases:
         ks = "" if kern is None else str(kern)
         print(

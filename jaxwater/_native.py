@@ -120,9 +120,8 @@ if HAVE_NUMBA:
     # fastmath without nnan / ninf (the kernel uses -inf as a start value)
     _FAST = {"contract", "arcp", "reassoc", "nsz"}
     _jit = numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
-    # Small helpers are inlined in numba's IR. In the hot loops, boolean tests are written
-    # with & and | on comparisons: a chain of `and` / `or` measured 25-80 ns per chain
-    # (numba builds it as value-producing branches), & / | about 3 ns.
+    # Small helpers are inlined in numba's IR. In the hot loops boolean tests are written
+    # with & and | on comparisons (in isolation a chain of `and` measured 25 ns, & 3 ns).
     _jit_inline = numba.njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
 
     @intrinsic

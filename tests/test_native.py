@@ -7,6 +7,8 @@ runs, in float32 and float64, under vmap, and with the reference's derivatives.
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -166,29 +168,37 @@ def test_the_kernel_is_one_custom_call_and_can_be_switched_off():
     assert "jaxwater_bodies" not in _program_text(scene, False)
 
 
-def test_gradient_is_the_references(monkeypatch):
-    """custom_jvp: derivatives come from the JAX reference, so they equal the JAX path's."""
-    scene = S.paper_pool(body="small")
-    controls = S.Controls.idle(40)
+def test_derivatives_of_a_step_are_the_references():
+    """custom_jvp: forward and reverse derivatives of a native step are the JAX step's.
+    (Whole-run gradients against finite differences, with the native primal, are in
+    tests/test_bodies.py.)"""
+    scene = SCENES["paper, both bodies"]
+    with _native.use_native(True):
+        state, _ = S.simulate(scene, _controls(40), record=None)
+    jax.clear_caches()
+    rest = _rest_rows(scene.mesh, jnp.float32)
+    ctrl = (jnp.asarray([1.0, 0.0]), jnp.zeros(3), jnp.zeros(()))
 
-    def sag(spring, native):
+    def step(spring, native):
         with _native.use_native(native):
-            sc = scene.replace(params=scene.params.replace(spring=spring))
-            final, _ = S.simulate(sc, controls, record=None)
-            return final.bodies.position[1, 1]
+            sc = S._checked_scene(scene.replace(params=scene.params.replace(spring=spring)))
+            carry = (_to_rows(state.water), state.bodies, state.t)
+            (rows, bs, _), _ = S._step(sc, rest, carry, ctrl)
+            return jnp.sum(rows[1] ** 2) + jnp.sum(bs.position[:, 1])
+
+    def derivatives(spring, native, reverse):  # jitted: op by op, every op would compile
+        f = functools.partial(step, native=native)
+        primal, tangent = jax.jvp(f, (spring,), (jnp.ones(()),))
+        return primal, tangent, (jax.grad(f)(spring) if reverse else tangent)
 
     spring = jnp.asarray(20.0)
-    g_nat = jax.grad(lambda s: sag(s, True))(spring)
+    nat = jax.jit(functools.partial(derivatives, native=True, reverse=True))(spring)
     jax.clear_caches()
-    g_ref = jax.grad(lambda s: sag(s, False))(spring)
+    ref = jax.jit(functools.partial(derivatives, native=False, reverse=False))(spring)
     jax.clear_caches()
-    assert np.isfinite(float(g_ref)) and float(g_ref) != 0.0
-    np.testing.assert_allclose(float(g_nat), float(g_ref), rtol=1e-5)
-    # and the native primal agrees with a finite difference of itself
-    eps = 0.5
-    fd = (float(sag(spring + eps, True)) - float(sag(spring - eps, True))) / (2 * eps)
-    jax.clear_caches()
-    np.testing.assert_allclose(float(g_nat), fd, rtol=0.05)
+    assert float(ref[1]) != 0.0
+    # one input: the gradient equals the tangent
+    np.testing.assert_allclose(np.array(nat), np.array(ref), rtol=1e-5)
 
 
 def test_vmap_over_springs_matches_the_reference():
