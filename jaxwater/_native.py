@@ -348,8 +348,8 @@ if HAVE_NUMBA:
                 tri[3 + e, k] = feat[ib, e]
                 tri[6 + e, k] = feat[ic, e]
         p0, p1, p2 = c[0], c[1], c[2]
-        # Closest points, branch-free (the reference's region overrides as selects), so
-        # that LLVM vectorises this loop over the 18 triangles.
+        # Closest points, branch-free (the reference's region overrides as selects): faster
+        # than early returns, whose branches mispredict (LLVM does not vectorise it).
         for k in range(18):
             ax, ay, az = tri[0, k], tri[1, k], tri[2, k]
             bx_, by_, bz_ = tri[3, k], tri[4, k], tri[5, k]
@@ -1469,6 +1469,9 @@ def _call(scene, rest, rows, bs, t, ctrl):
         ),
         *(sd((mesh.n_vertices,), ft) for _ in range(6)),  # the water's new rows
     ]
+    # (input_output_aliases for the rows and the body state took the scan's carry copies
+    # from 15 to 2 kernels a step, but measured slower: 0.44x against 0.55-0.64x of the
+    # water-only rollout's steps/s, two interleaved runs.)
     out = jax.ffi.ffi_call(_target(ft), shapes, vmap_method="sequential")(*args)
     x, q, v, w, act, touched, in_contact, pts, nrm, frc, _ = out[:11]
     nbs = BodyState(
