@@ -35,6 +35,8 @@ import os
 
 import numpy as np
 
+from ._water import _TINY_R2 as TINY_R2  # a push this close to a vertex: along its normal
+
 try:  # numba is a dependency; a missing or broken install falls back to the JAX path
     import numba
     from llvmlite import ir as _ir
@@ -96,7 +98,8 @@ def use_native(on: bool):
 _NCFG = 16
 # Float configuration: grid spacing, origin (x, z), pool bounds (x0, x1, z0, z1), floor.
 _NCFGF = 8
-# Scalar constants of the rule (jaxwater.scene).
+# Scalar constants of the rule: copies of jaxwater.scene's (scene imports this module, so
+# they cannot be imported from there; tests/test_native.py checks they are equal).
 PLAYER_SPEED = 10.0
 MAX_VELOCITY_CHANGE = 10.0
 CLICK_OFFSET = 0.1
@@ -104,7 +107,6 @@ PLAYER_HOVER = 0.15
 PLAYER_CLIMB = 0.5
 BOUNCE_THRESHOLD = 1.0
 BETA, SLOP = 0.4, 0.002
-TINY_R2 = 1e-12  # jaxwater._water._TINY_R2: a push this close to a vertex pushes along its normal
 N_ARGS = 51  # inputs of the custom call, in `_call`'s order
 N_RETS = 17  # outputs: x, q, v, w, active, touched, in_contact, points, normals, forces, work,
 # and the 6 new water rows
