@@ -94,7 +94,8 @@ def use_native(on: bool):
     _NPAIR,
     _NW,
     _NV,
-) = range(15)
+    _NSTEPS,
+) = range(16)
 _NCFG = 16
 # Float configuration: grid spacing, origin (x, z), pool bounds (x0, x1, z0, z1), floor.
 _NCFGF = 8
@@ -108,8 +109,15 @@ PLAYER_CLIMB = 0.5
 BOUNCE_THRESHOLD = 1.0
 BETA, SLOP = 0.4, 0.002
 N_ARGS = 51  # inputs of the custom call, in `_call`'s order
-N_RETS = 17  # outputs: x, q, v, w, active, touched, in_contact, points, normals, forces, work,
-# and the 6 new water rows
+N_RETS = 19  # outputs: x, q, v, w, active, touched, in_contact, points, normals, forces, work,
+# the 6 new water rows, the new time, and the state scratch (`_state_words`)
+
+
+def _state_words(n_b, n_v):
+    """int32 words of the scratch holding a second copy of the carry (6 water rows, 13 body
+    floats, 3 body flags: 8 bytes an entry) that a call of several steps alternates with
+    its outputs."""
+    return 2 * (6 * n_v + 16 * n_b)
 
 
 def _work_size_py(n_b, m_s, n_pair, n_v, n_w):
@@ -1205,76 +1213,143 @@ if HAVE_NUMBA:
             _view(_data(args, 21), (n_w,), like),
         )
         one = (1,)
-        bodies_step(
-            cfg,
-            cfgf,
-            _view(_data(args, 2), (m_s,), _I32),
-            _view(_data(args, 3), (m_s,), _I32),
-            _view(_data(args, 4), (k_p,), _I32),
-            _view(_data(args, 5), (k_p,), like),
-            _view(_data(args, 6), (n_pair,), _I32),
-            _view(_data(args, 7), (n_pair,), _I32),
-            g,
-            wv,
+        n_s = np.int64(cfg[_NSTEPS])
+        moves = _view(_data(args, 29), (n_s, 2), like)
+        cpoints = _view(_data(args, 30), (n_s, 3), like)
+        cforces = _view(_data(args, 31), (n_s,), like)
+        dt = _view(_data(args, 35), one, like)
+        t_now = _view(_data(rets, 17), one, like)
+        t_now[0] = _view(_data(args, 32), one, like)[0]
+        pts = _view(_data(rets, 7), (k_out, 3), like)
+        nrm = _view(_data(rets, 8), (k_out, 3), like)
+        frc = _view(_data(rets, 9), (k_out,), like)
+        ws = _view(_data(rets, 10), (work_size(n_b, m_s, n_pair, n_v, n_w),), _F64)
+        # the carry: the inputs, the outputs, and a second copy in the state scratch (8
+        # bytes an entry) that steps alternate with the outputs so that the last lands in them
+        rows_in = (g[3], g[4], g[5], g[6], g[7], g[8])
+        body_in = (
             _view(_data(args, 22), (n_b, 3), like),
             _view(_data(args, 23), (n_b, 4), like),
             _view(_data(args, 24), (n_b, 3), like),
             _view(_data(args, 25), (n_b, 3), like),
+        )
+        flags_in = (
             _view(_data(args, 26), (n_b,), _B),
             _view(_data(args, 27), (n_b,), _B),
             _view(_data(args, 28), (n_b,), _B),
-            _view(_data(args, 29), (2,), like),
-            _view(_data(args, 30), (3,), like),
-            _view(_data(args, 31), one, like),
-            _view(_data(args, 32), one, like),
-            _view(_data(args, 33), one, like),
-            _view(_data(args, 34), one, like),
-            _view(_data(args, 35), one, like),
-            _view(_data(args, 36), one, like),
-            _view(_data(args, 37), one, like),
-            _view(_data(args, 38), one, like),
-            _view(_data(args, 39), one, like),
-            _view(_data(args, 40), one, like),
-            _view(_data(args, 41), (n_b,), like),
-            _view(_data(args, 42), (n_b, 3), like),
-            _view(_data(args, 43), (n_b,), like),
-            _view(_data(args, 44), (n_b,), like),
-            _view(_data(args, 45), (n_b,), like),
-            _view(_data(args, 46), (n_b,), like),
-            _view(_data(args, 47), (n_b, n_p, 3), like),
-            _view(_data(args, 48), (n_b, n_p), like),
-            _view(_data(args, 49), (n_b, n_p), like),
+        )
+        rows_out = (
+            _view(_data(rets, 11), (n_v,), like),
+            _view(_data(rets, 12), (n_v,), like),
+            _view(_data(rets, 13), (n_v,), like),
+            _view(_data(rets, 14), (n_v,), like),
+            _view(_data(rets, 15), (n_v,), like),
+            _view(_data(rets, 16), (n_v,), like),
+        )
+        body_out = (
             _view(_data(rets, 0), (n_b, 3), like),
             _view(_data(rets, 1), (n_b, 4), like),
             _view(_data(rets, 2), (n_b, 3), like),
             _view(_data(rets, 3), (n_b, 3), like),
+        )
+        flags_out = (
             _view(_data(rets, 4), (n_b,), _B),
             _view(_data(rets, 5), (n_b,), _B),
             _view(_data(rets, 6), (n_b,), _B),
-            _view(_data(rets, 7), (k_out, 3), like),
-            _view(_data(rets, 8), (k_out, 3), like),
-            _view(_data(rets, 9), (k_out,), like),
-            _view(_data(rets, 10), (work_size(n_b, m_s, n_pair, n_v, n_w),), _F64),
         )
-        _water_step(
-            g,
-            _view(_data(rets, 7), (k_out, 3), like),
-            _view(_data(rets, 8), (k_out, 3), like),
-            _view(_data(rets, 9), (k_out,), like),
-            _view(_data(args, 33), one, like),
-            _view(_data(args, 50), one, like),
-            _view(_data(args, 34), one, like),
-            _view(_data(args, 35), one, like),
-            (
-                _view(_data(rets, 11), (n_v,), like),
-                _view(_data(rets, 12), (n_v,), like),
-                _view(_data(rets, 13), (n_v,), like),
-                _view(_data(rets, 14), (n_v,), like),
-                _view(_data(rets, 15), (n_v,), like),
-                _view(_data(rets, 16), (n_v,), like),
-            ),
-            like,
+        st = _data(rets, 18)
+        rows_s = (
+            _view(st, (n_v,), like),
+            _view(st + 8 * n_v, (n_v,), like),
+            _view(st + 16 * n_v, (n_v,), like),
+            _view(st + 24 * n_v, (n_v,), like),
+            _view(st + 32 * n_v, (n_v,), like),
+            _view(st + 40 * n_v, (n_v,), like),
         )
+        sb0 = st + 48 * n_v
+        body_s = (
+            _view(sb0, (n_b, 3), like),
+            _view(sb0 + 24 * n_b, (n_b, 4), like),
+            _view(sb0 + 56 * n_b, (n_b, 3), like),
+            _view(sb0 + 80 * n_b, (n_b, 3), like),
+        )
+        flags_s = (
+            _view(sb0 + 104 * n_b, (n_b,), _B),
+            _view(sb0 + 112 * n_b, (n_b,), _B),
+            _view(sb0 + 120 * n_b, (n_b,), _B),
+        )
+        rows_src, body_src, flags_src = rows_in, body_in, flags_in
+        for step in range(n_s):
+            if (n_s - 1 - step) % 2 == 0:
+                rows_dst, body_dst, flags_dst = rows_out, body_out, flags_out
+            else:
+                rows_dst, body_dst, flags_dst = rows_s, body_s, flags_s
+            gk = (g[0], g[1], g[2]) + rows_src
+            bodies_step(
+                cfg,
+                cfgf,
+                _view(_data(args, 2), (m_s,), _I32),
+                _view(_data(args, 3), (m_s,), _I32),
+                _view(_data(args, 4), (k_p,), _I32),
+                _view(_data(args, 5), (k_p,), like),
+                _view(_data(args, 6), (n_pair,), _I32),
+                _view(_data(args, 7), (n_pair,), _I32),
+                gk,
+                wv,
+                body_src[0],
+                body_src[1],
+                body_src[2],
+                body_src[3],
+                flags_src[0],
+                flags_src[1],
+                flags_src[2],
+                moves[step],
+                cpoints[step],
+                cforces[step : step + 1],
+                t_now,
+                _view(_data(args, 33), one, like),
+                _view(_data(args, 34), one, like),
+                dt,
+                _view(_data(args, 36), one, like),
+                _view(_data(args, 37), one, like),
+                _view(_data(args, 38), one, like),
+                _view(_data(args, 39), one, like),
+                _view(_data(args, 40), one, like),
+                _view(_data(args, 41), (n_b,), like),
+                _view(_data(args, 42), (n_b, 3), like),
+                _view(_data(args, 43), (n_b,), like),
+                _view(_data(args, 44), (n_b,), like),
+                _view(_data(args, 45), (n_b,), like),
+                _view(_data(args, 46), (n_b,), like),
+                _view(_data(args, 47), (n_b, n_p, 3), like),
+                _view(_data(args, 48), (n_b, n_p), like),
+                _view(_data(args, 49), (n_b, n_p), like),
+                body_dst[0],
+                body_dst[1],
+                body_dst[2],
+                body_dst[3],
+                flags_dst[0],
+                flags_dst[1],
+                flags_dst[2],
+                pts,
+                nrm,
+                frc,
+                ws,
+            )
+            _water_step(
+                gk,
+                pts,
+                nrm,
+                frc,
+                _view(_data(args, 33), one, like),
+                _view(_data(args, 50), one, like),
+                _view(_data(args, 34), one, like),
+                dt,
+                rows_dst,
+                like,
+            )
+            t_now[0] = t_now[0] + dt[0]
+            rows_src, body_src, flags_src = rows_dst, body_dst, flags_dst
         return 0
 
 
@@ -1366,7 +1441,17 @@ def _target(ft) -> str:
 
 
 def _call(scene, rest, rows, bs, t, ctrl):
-    """The custom call itself: returns what `jaxwater.scene._step_reference` returns."""
+    """One step by the custom call: returns what `jaxwater.scene._step_reference` returns."""
+    import jax.numpy as jnp
+
+    ctrls = tuple(jnp.expand_dims(jnp.asarray(c), 0) for c in ctrl)
+    return _call_steps(scene, rest, rows, bs, t, ctrls)[:5]
+
+
+def _call_steps(scene, rest, rows, bs, t, ctrls):
+    """The custom call itself: len(ctrls[0]) steps (ctrls = per-step move (n, 2), click
+    points (n, 3), click forces (n,)) in one call. Returns the new rows and `BodyState`, the
+    last step's push points, normals and forces, and the new time."""
     import jax
     import jax.numpy as jnp
 
@@ -1391,7 +1476,11 @@ def _call(scene, rest, rows, bs, t, ctrl):
         scene.iterations,
         scene.player,
     )
-    cfg[[_SINK, _BUOY, _CONTACT, _K, _NPAIR, _NW, _NV]] = (
+    move, cpoint, cforce = ctrls
+    n_s = int(np.shape(move)[0])
+    if n_s < 1:
+        raise ValueError(f"a native call needs at least 1 step; got {n_s}")
+    cfg[[_SINK, _BUOY, _CONTACT, _K, _NPAIR, _NW, _NV, _NSTEPS]] = (
         scene.sink,
         scene.buoyancy,
         scene.push_mode == "contact",
@@ -1399,6 +1488,7 @@ def _call(scene, rest, rows, bs, t, ctrl):
         len(pairs),
         scene.waves.n_waves,
         mesh.n_vertices,
+        n_s,
     )
     x0, x1, z0, z1 = mesh.bounds
     cfgf = np.array([mesh.spacing, *mesh.origin, x0, x1, z0, z1, scene.floor_y], ft)
@@ -1406,7 +1496,6 @@ def _call(scene, rest, rows, bs, t, ctrl):
     push = bd.push_slots
     pb = np.array([s[0] for s in push], np.int32)
     poff = np.array([s[1] for s in push], ft)
-    move, cpoint, cforce = ctrl
     prm, wv = scene.params, scene.waves
 
     def a(v):
@@ -1470,12 +1559,15 @@ def _call(scene, rest, rows, bs, t, ctrl):
             np.int32,
         ),
         *(sd((mesh.n_vertices,), ft) for _ in range(6)),  # the water's new rows
+        sd((1,), ft),  # the new time
+        sd((_state_words(n_b, mesh.n_vertices),), np.int32),  # the carry's second copy
     ]
     # (input_output_aliases for the rows and the body state took the scan's carry copies
     # from 15 to 2 kernels a step, but measured slower: 0.44x against 0.55-0.64x of the
     # water-only rollout's steps/s, two interleaved runs.)
     out = jax.ffi.ffi_call(_target(ft), shapes, vmap_method="sequential")(*args)
     x, q, v, w, act, touched, in_contact, pts, nrm, frc, _ = out[:11]
+    t_new = out[17].reshape(jnp.shape(t))
     nbs = BodyState(
         position=x,
         orientation=q,
@@ -1485,17 +1577,16 @@ def _call(scene, rest, rows, bs, t, ctrl):
         touched=touched,
         in_contact=in_contact,
     )
-    return tuple(out[11:]), nbs, pts, nrm, frc
+    return tuple(out[11:17]), nbs, pts, nrm, frc, t_new
 
 
-def scene_step(reference, scene, rest, rows, bs, t, ctrl):
-    """`reference(scene, rest, rows, bs, t, ctrl)` (jaxwater.scene._step_reference: new rows,
-    BodyState, push points, normals, forces) computed by the native kernel, with the
-    reference's derivatives (a custom JVP)."""
+def _custom(reference, native_fn, args):
+    """native_fn(*args) with reference(*args)'s derivatives (a custom JVP; under
+    differentiation the primal comes from the reference too)."""
     import equinox as eqx
     import jax
 
-    dyn, static = eqx.partition((scene, rest, rows, bs, t, ctrl), eqx.is_array)
+    dyn, static = eqx.partition(args, eqx.is_array)
     leaves, tdef = jax.tree_util.tree_flatten(dyn)
 
     def whole(ls):
@@ -1503,13 +1594,33 @@ def scene_step(reference, scene, rest, rows, bs, t, ctrl):
 
     @jax.custom_jvp
     def native(*ls):
-        return _call(*whole(ls))
+        return native_fn(*whole(ls))
 
     @native.defjvp
     def _jvp(primals, tangents):
         return jax.jvp(lambda *ls: reference(*whole(ls)), primals, tangents)
 
     return native(*leaves)
+
+
+def scene_step(reference, scene, rest, rows, bs, t, ctrl):
+    """`reference(scene, rest, rows, bs, t, ctrl)` (jaxwater.scene._step_reference: new rows,
+    BodyState, push points, normals, forces) computed by the native kernel, with the
+    reference's derivatives (a custom JVP)."""
+    return _custom(reference, _call, (scene, rest, rows, bs, t, ctrl))
+
+
+def scene_steps(reference, scene, rest, carry, ctrls):
+    """`reference(scene, rest, carry, ctrls)`: the carry (rows, BodyState, t) after
+    len(ctrls[0]) steps, computed by one native call (no per-step loop around it), with the
+    reference's derivatives (a custom JVP)."""
+
+    def native_fn(scene, rest, carry, ctrls):
+        rows, bs, t = carry
+        rows, nbs, _, _, _, t_new = _call_steps(scene, rest, rows, bs, t, ctrls)
+        return rows, nbs, t_new
+
+    return _custom(reference, native_fn, (scene, rest, carry, ctrls))
 
 
 if __name__ == "__main__":  # `python -m jaxwater._native`: warm the cache (make does this)

@@ -658,6 +658,26 @@ def _step(scene: Scene, rest, carry, ctrl):
     return (rows, nbs, t + scene.params.dt), frc
 
 
+def _steps(scene: Scene, rest, carry, ctrls):
+    """len(ctrls[0]) scene steps: one native call for all of them where `jaxwater._native`
+    serves the scene (on XLA CPU a loop costs microseconds an iteration, which at ~45 us a
+    step is a quarter of it), else a scan of the JAX step."""
+    if _native.supported(scene):
+        return _native.scene_steps(_steps_reference, scene, rest, carry, ctrls)
+    return _steps_reference(scene, rest, carry, ctrls)
+
+
+def _steps_reference(scene: Scene, rest, carry, ctrls):
+    """`_steps` in JAX: a scan of `_step_reference` (the native call's derivative)."""
+
+    def body(carry, ctrl):
+        rows, bs, t = carry
+        rows, nbs, _, _, _ = _step_reference(scene, rest, rows, bs, t, ctrl)
+        return (rows, nbs, t + scene.params.dt), None
+
+    return lax.scan(body, carry, ctrls)[0]
+
+
 def _step_reference(scene: Scene, rest, rows, bs: BodyState, t, ctrl):
     """One scene step in JAX: the bodies (`_bodies_phase`), then the water step with their
     pushes (jaxwater.step's rule, the same kernel, on (V,) rows). Returns (new rows, new
@@ -901,6 +921,8 @@ def simulate(
         raise ValueError(f"record must be 'state', 'bodies', None or a function; got {record!r}")
     state = scene.initial_state() if state is None else state
     _check_state(scene, state)
+    if record is None:  # nothing to keep between steps: run them all as one chunk
+        every = n_steps
     return _simulate(scene, controls, state, n_steps, every, record)
 
 
@@ -914,12 +936,8 @@ def _simulate(scene, controls, state, n_steps, every, record):
         (controls.move, controls.click_points, controls.click_forces),
     )
 
-    def inner(carry, ctrl):
-        carry, _ = _step(scene, rest, carry, ctrl)
-        return carry, None
-
     def outer(carry, ctrl):
-        carry, _ = lax.scan(inner, carry, ctrl, length=every)
+        carry = _steps(scene, rest, carry, ctrl)
         return carry, _record(record, scene, *carry)
 
     carry0 = (_to_rows(state.water), state.bodies, state.t)
