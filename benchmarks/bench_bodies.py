@@ -1,7 +1,9 @@
 """Scene speed: steps/s of the paper pool with 3 and 16 bodies, beside the water-only rollout.
 
-A scene step runs as one native custom call (jaxwater._native); the row marked "JAX path"
-is the same scene with JAXWATER_NATIVE=0 (the JAX reference, ~500 XLA kernels a step).
+Scene steps run natively (jaxwater._native): `simulate` without records runs all its steps
+as one custom call; recording every step makes it one call a step inside XLA's loop (the
+row "bodies recorded every step"). The row marked "JAX path" is the same scene with
+JAXWATER_NATIVE=0 (the JAX reference, ~500 XLA kernels a step).
 
 Everything in one run (ratios hold on a shared, noisy machine); medians of repeats. Target
 from issue 3: the paper pool with 3 bodies at >= 20,000 steps/s on 2 cores (400x real time
@@ -57,26 +59,31 @@ def sixteen_bodies(**kw) -> S.Scene:
     return S.paper_pool(body="both", extra=extra, **kw)
 
 
-def scene_case(scene: S.Scene):
+def scene_case(scene: S.Scene, record=None):
     controls = S.Controls.segments([((0.0, 1.0), 0.5), ((0.0, 0.0), N_STEPS * 0.02 - 0.5)])
-    return _timed(lambda: jax.block_until_ready(S.simulate(scene, controls, record=None)[0].t))
+    return _timed(lambda: jax.block_until_ready(S.simulate(scene, controls, record=record)[0].t))
 
 
 _TRIVIAL = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
 
 
-def kernels_per_step(scene: S.Scene, n: int = 10) -> int:
-    """Kernel launches (thunks) per scene step in the compiled program: the non-trivial ops
-    of each while body times its trip count, summed below the step loop. On XLA CPU each
-    costs about a third of a microsecond however small it is, which is what bounds the
-    scene's speed (the arithmetic is tiny); unlike steps/s it does not depend on the load."""
+def kernels_per_step(scene: S.Scene, record=None, n: int = 100) -> float:
+    """Kernel launches (thunks) per scene step in the program `simulate` compiles: the
+    non-trivial ops of the whole program, loops counted by their trip counts, over n steps.
+    On XLA CPU each costs about a third of a microsecond however small it is, which is what
+    bounds the JAX path's speed (the arithmetic is tiny); unlike steps/s it does not depend
+    on the load. The native path runs a chunk of steps as one custom call: without records
+    all n steps are one call."""
     controls = S.Controls.idle(n)
-    low = S._simulate.lower(scene, controls, scene.initial_state(), n, 1, None)
+    every = n if record is None else 1  # as simulate chooses
+    low = S._simulate.lower(scene, controls, scene.initial_state(), n, every, record)
     text = low.compile().compiled.as_text()
-    ops, trips, calls, cur = {}, {}, {}, None
+    ops, trips, calls, cur, entry = {}, {}, {}, None, None
     for line in text.splitlines():
         if line and not line.startswith(" ") and line.rstrip().endswith("{"):
             cur = re.match(r"^(?:ENTRY )?%?([\w.\-]+)", line).group(1)
+            if line.startswith("ENTRY"):
+                entry = cur
             ops[cur], calls[cur] = 0, []
             continue
         m = re.match(r"^\s*(?:ROOT )?%[\w.\-]+ = .*? ([a-z][\w\-]*)\(", line)
@@ -93,8 +100,7 @@ def kernels_per_step(scene: S.Scene, n: int = 10) -> int:
     def total(comp):  # one execution of comp, loops below it included
         return ops[comp] + sum(trips[b] * total(b) for b in calls[comp])
 
-    step = next(b for b, t in trips.items() if t == n)  # the step loop's body
-    return total(step)
+    return total(entry) / n
 
 
 def main() -> list[dict]:
@@ -113,20 +119,24 @@ def main() -> list[dict]:
         cases = [
             ("water only (jaxwater.rollout)", 0, 6, base, comp, None),
         ]
-        for name, scene, native in [
-            ("paper pool, 3 bodies, paper mode", S.paper_pool(body="both"), True),
-            ("paper pool, 3 bodies, paper mode, JAX path", S.paper_pool(body="both"), False),
+        pool = S.paper_pool(body="both")
+        for name, scene, native, record in [
+            ("paper pool, 3 bodies, paper mode", pool, True, None),
+            ("paper pool, 3 bodies, paper mode, JAX path", pool, False, None),
+            ("paper pool, 3 bodies, paper mode, bodies recorded every step", pool, True, "bodies"),
             (
                 "paper pool, 3 bodies, paper mode, 1 substep",
                 S.paper_pool(body="both", substeps=1),
                 True,
+                None,
             ),
             (
                 "paper pool, 3 bodies, contact mode",
                 S.paper_pool(body="both", push_mode="contact"),
                 True,
+                None,
             ),
-            ("paper pool, 16 bodies, paper mode", sixteen_bodies(), True),
+            ("paper pool, 16 bodies, paper mode", sixteen_bodies(), True, None),
         ]:
             k = (
                 len(scene.bodies.push_slots)
@@ -135,12 +145,12 @@ def main() -> list[dict]:
             ) + 1
             with _native.use_native(native):
                 jax.clear_caches()  # the switch acts when a step is traced
-                sps, c = scene_case(scene)
-                kern = kernels_per_step(scene)
+                sps, c = scene_case(scene, record)
+                kern = kernels_per_step(scene, record)
             jax.clear_caches()
             cases.append((name, scene.n_bodies, k, sps, c, kern))
     for name, n, k, sps, c, kern in cases:
-        ks = "" if kern is None else str(kern)
+        ks = "" if kern is None else (f"{kern:.2f}" if kern < 10 else f"{kern:.0f}")
         print(
             f"| {name} | {n} | {k} | {sps:,.0f} | {sps * 0.02:,.0f}x | {sps / base:.2f} | {c:.1f} "
             f"| {ks} |",

@@ -123,13 +123,18 @@ def _state_words(n_b, n_v):
 def _work_size_py(n_b, m_s, n_pair, n_v, n_w):
     """float64 scratch entries `bodies_step` carves its working arrays from."""
     nc = m_s + n_pair
-    return 49 * n_b + 30 * m_s + 24 * nc + max(n_pair, 1) + 472 + (1 + 2 * n_w) * n_v + 2 * n_w
+    return 49 * n_b + 30 * m_s + 27 * nc + max(n_pair, 1) + 472 + (1 + 2 * n_w) * n_v + 2 * n_w
 
 
 if HAVE_NUMBA:
     # fastmath without nnan / ninf (the kernel uses -inf as a start value)
     _FAST = {"contract", "arcp", "reassoc", "nsz"}
     _jit = numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
+    # The hot functions without reference counting (_nrt=False): their arrays are views of
+    # XLA's buffers that the caller holds, and the increments and decrements of each array
+    # argument at every call measured ~4 % of a step. (Functions that create arrays with
+    # carray need the runtime.)
+    _jit_hot = numba.njit(cache=True, fastmath=_FAST, error_model="numpy", _nrt=False)
     # Small helpers are inlined in numba's IR. In the hot loops boolean tests are written
     # with & and | on comparisons (in isolation a chain of `and` measured 25 ns, & 3 ns).
     _jit_inline = numba.njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
@@ -151,6 +156,15 @@ if HAVE_NUMBA:
     def _sub2(ws, o, n, m):
         """ws[o : o + n * m] as an (n, m) array (a view; numba's reshape calls a C helper)."""
         return carray(_ptr(ws.ctypes.data + 8 * o), (n, m), dtype=np.float64)
+
+    @_jit_inline
+    def _sub_b(ws, o, n):
+        """ws[o : o + n] as n booleans (one 8-byte entry each)."""
+        return carray(_ptr(ws.ctypes.data + 8 * o), (n,), dtype=np.bool_)
+
+    @_jit_inline
+    def _sub_i(ws, o, n):
+        return carray(_ptr(ws.ctypes.data + 8 * o), (n,), dtype=np.int64)
 
     @_jit_inline
     def _sub3(ws, o, n, m, k):
@@ -226,7 +240,7 @@ if HAVE_NUMBA:
         ln = _safe_len(nx_, ny_, nz_)
         return nx_ / ln, ny_ / ln, nz_ / ln
 
-    @_jit
+    @_jit_hot
     def _surface(g, wv, cfg, cfgf, t, x, z, iterations, normals):
         """`jaxwater.bodies.surface_query` for one point. Returns (height, normal (3),
         velocity (3), mesh_height, mesh_normal (3), inside); without ``normals`` the mesh
@@ -293,7 +307,7 @@ if HAVE_NUMBA:
         """num / d, with d = 1 where |d| <= 1e-20 (the reference's guard)."""
         return num / (d if abs(d) > 1e-20 else 1.0)
 
-    @_jit
+    @_jit_hot
     def _sphere_contact(g, wv, cfg, cfgf, t, c, r, feat, tri, out, normals, memo, wt):
         """`jaxwater.bodies.sphere_mesh_contact` for one sphere (centre c (3), radius r).
 
@@ -379,8 +393,9 @@ if HAVE_NUMBA:
             vb = d5 * d2_ - d1_ * d6
             vc = d1_ * d4 - d3 * d2_
             den = va + vb + vc
-            v_in = _quot(vb, den)
-            w_in = _quot(vc, den)
+            inv_den = 1.0 / (den if abs(den) > 1e-20 else 1.0)  # _quot's guard, one division
+            v_in = vb * inv_den
+            w_in = vc * inv_den
             t_bc = _quot(d4 - d3, (d4 - d3) + (d5 - d6))
             t_ac = _quot(d2_, d2_ - d6)
             t_ab = _quot(d1_, d1_ - d3)
@@ -749,9 +764,12 @@ if HAVE_NUMBA:
         want_n = contact_mode or buoy
         solve_ws = ws[o : o + 9 * nc + 7 * n_b]
         o += 9 * nc + 7 * n_b
-        on = np.empty(nc, np.bool_)
-        ca = np.empty(nc, np.int64)
-        cb = np.empty(nc, np.int64)
+        on = _sub_b(ws, o, nc)
+        o += nc
+        ca = _sub_i(ws, o, nc)
+        o += nc
+        cb = _sub_i(ws, o, nc)
+        o += nc
 
         for i in range(n_b):
             for e in range(3):
@@ -1099,7 +1117,7 @@ if HAVE_NUMBA:
             for e in range(4):
                 qo[i, e] = q[i, e]
 
-    @_jit
+    @_jit_hot
     def _water_step(g, pts, nrm, frc, spring, damping, force_offset, dt, out, ft):
         """DESIGN.md's water step (`jaxwater._water._step_rows`) with the pushes just
         computed: Eq. 1 velocity changes, then springs and damping. out: the 6 new rows.
