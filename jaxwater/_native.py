@@ -1,11 +1,14 @@
-"""A whole scene step (bodies and water) as one native kernel, called from XLA through its FFI.
+"""Scene steps (bodies and water) as one native kernel, called from XLA through its FFI.
 
 Why: on XLA CPU every unfused op of a compiled program costs about a third of a
 microsecond, and a scene step of the paper pool in JAX is about 500 small ops (the mesh
 collider, the contact solver and the pushes of `jaxwater.scene._bodies_phase`, then the
 water step): the ops' overhead, not their arithmetic, set its speed
 (benchmarks/bench_bodies.py). The same rule written as scalar loops, compiled with numba and
-called as one XLA custom call per step, replaces all of them.
+called as one XLA custom call, replaces all of them. One call runs many steps: XLA's loop
+around a call a step cost ~14 us of a ~60 us step, so `simulate` hands each call the
+controls of many steps and gets back the states it records (`scene_records`; without
+records, all the steps are one call).
 
 What stays the same:
 - The rule. `scene_step` computes what `jaxwater.scene._step_reference` computes; the JAX
@@ -13,9 +16,11 @@ What stays the same:
   both over whole scenes). Arithmetic inside the kernel is float64, the water's velocity
   sums are kept in the scene's dtype as in the JAX step, and inputs and outputs keep the
   scene's dtype.
-- Everything around it: the call sits inside the same jit-compiled `lax.scan`.
+- Everything around it: the calls sit inside the same jit-compiled program; records are
+  taken from the states the call returns, as from the JAX loop's.
 - Differentiability: the call is a `jax.custom_jvp` whose derivative rule is the JAX
-  reference's (`jax.jvp` of `_step_reference`), so `jax.grad`, `jax.jvp` and
+  reference's (`jax.jvp` of `scene._step_reference`, or of `scene._records_reference` for a
+  call of many steps), so `jax.grad`, `jax.jvp` and
   `jax.linearize` of `simulate` give the same derivatives as before. Only the
   undifferentiated primal runs natively; under differentiation the primal comes from the
   JAX reference too.
@@ -95,8 +100,10 @@ def use_native(on: bool):
     _NW,
     _NV,
     _NSTEPS,
-) = range(16)
-_NCFG = 16
+    _EVERY,
+    _RECROWS,
+) = range(18)
+_NCFG = 18
 # Float configuration: grid spacing, origin (x, z), pool bounds (x0, x1, z0, z1), floor.
 _NCFGF = 8
 # Scalar constants of the rule: copies of jaxwater.scene's (scene imports this module, so
@@ -114,10 +121,9 @@ N_RETS = 19  # outputs: x, q, v, w, active, touched, in_contact, points, normals
 
 
 def _state_words(n_b, n_v):
-    """int32 words of the scratch holding a second copy of the carry (6 water rows, 13 body
-    floats, 3 body flags: 8 bytes an entry) that a call of several steps alternates with
-    its outputs."""
-    return 2 * (6 * n_v + 16 * n_b)
+    """int32 words of the scratch holding two copies of the carry (6 water rows, 13 body
+    floats, 3 body flags: 8 bytes an entry) for the steps between records, and the time."""
+    return 2 * (2 * (6 * n_v + 16 * n_b) + 1)
 
 
 def _work_size_py(n_b, m_s, n_pair, n_v, n_w):
@@ -1181,6 +1187,34 @@ if HAVE_NUMBA:
 
     _I32, _B, _F32, _F64 = np.int32, np.bool_, np.float32, np.float64
 
+    @_jit_inline
+    def _scratch_rows(addr, n_v, like):
+        """6 water rows at addr, 8 bytes an entry (a copy of the carry's rows)."""
+        return (
+            _view(addr, (n_v,), like),
+            _view(addr + 8 * n_v, (n_v,), like),
+            _view(addr + 16 * n_v, (n_v,), like),
+            _view(addr + 24 * n_v, (n_v,), like),
+            _view(addr + 32 * n_v, (n_v,), like),
+            _view(addr + 40 * n_v, (n_v,), like),
+        )
+
+    @_jit_inline
+    def _scratch_body(addr, n_b, like):
+        """A body state (x, q, v, w) and its 3 flags at addr, 8 bytes an entry."""
+        body = (
+            _view(addr, (n_b, 3), like),
+            _view(addr + 24 * n_b, (n_b, 4), like),
+            _view(addr + 56 * n_b, (n_b, 3), like),
+            _view(addr + 80 * n_b, (n_b, 3), like),
+        )
+        flags = (
+            _view(addr + 104 * n_b, (n_b,), _B),
+            _view(addr + 112 * n_b, (n_b,), _B),
+            _view(addr + 120 * n_b, (n_b,), _B),
+        )
+        return body, flags
+
     @_jit
     def _handle(frame, like):
         """Serve one XLA FFI call frame (C API, xla/ffi/api/c_api.h); 0 = success."""
@@ -1232,18 +1266,22 @@ if HAVE_NUMBA:
         )
         one = (1,)
         n_s = np.int64(cfg[_NSTEPS])
+        every = np.int64(cfg[_EVERY])
+        n_rec = n_s // every
+        n_rr = n_rec if cfg[_RECROWS] != 0 else 1  # rows kept at every record, or at the end
         moves = _view(_data(args, 29), (n_s, 2), like)
         cpoints = _view(_data(args, 30), (n_s, 3), like)
         cforces = _view(_data(args, 31), (n_s,), like)
         dt = _view(_data(args, 35), one, like)
-        t_now = _view(_data(rets, 17), one, like)
-        t_now[0] = _view(_data(args, 32), one, like)[0]
+        t_rec = _view(_data(rets, 17), (n_rec,), like)
+        t_now = _view(_data(args, 32), one, like)[0]
         pts = _view(_data(rets, 7), (k_out, 3), like)
         nrm = _view(_data(rets, 8), (k_out, 3), like)
         frc = _view(_data(rets, 9), (k_out,), like)
         ws = _view(_data(rets, 10), (work_size(n_b, m_s, n_pair, n_v, n_w),), _F64)
-        # the carry: the inputs, the outputs, and a second copy in the state scratch (8
-        # bytes an entry) that steps alternate with the outputs so that the last lands in them
+        # The carry lives in: the inputs (first step), the records (outputs with a leading
+        # axis: the state after every `every` steps; the rows only where asked, else once
+        # at the end) and two scratch copies (8 bytes an entry) for the steps in between.
         rows_in = (g[3], g[4], g[5], g[6], g[7], g[8])
         body_in = (
             _view(_data(args, 22), (n_b, 3), like),
@@ -1256,52 +1294,61 @@ if HAVE_NUMBA:
             _view(_data(args, 27), (n_b,), _B),
             _view(_data(args, 28), (n_b,), _B),
         )
-        rows_out = (
-            _view(_data(rets, 11), (n_v,), like),
-            _view(_data(rets, 12), (n_v,), like),
-            _view(_data(rets, 13), (n_v,), like),
-            _view(_data(rets, 14), (n_v,), like),
-            _view(_data(rets, 15), (n_v,), like),
-            _view(_data(rets, 16), (n_v,), like),
+        rows_rec = (
+            _view(_data(rets, 11), (n_rr, n_v), like),
+            _view(_data(rets, 12), (n_rr, n_v), like),
+            _view(_data(rets, 13), (n_rr, n_v), like),
+            _view(_data(rets, 14), (n_rr, n_v), like),
+            _view(_data(rets, 15), (n_rr, n_v), like),
+            _view(_data(rets, 16), (n_rr, n_v), like),
         )
-        body_out = (
-            _view(_data(rets, 0), (n_b, 3), like),
-            _view(_data(rets, 1), (n_b, 4), like),
-            _view(_data(rets, 2), (n_b, 3), like),
-            _view(_data(rets, 3), (n_b, 3), like),
+        body_rec = (
+            _view(_data(rets, 0), (n_rec, n_b, 3), like),
+            _view(_data(rets, 1), (n_rec, n_b, 4), like),
+            _view(_data(rets, 2), (n_rec, n_b, 3), like),
+            _view(_data(rets, 3), (n_rec, n_b, 3), like),
         )
-        flags_out = (
-            _view(_data(rets, 4), (n_b,), _B),
-            _view(_data(rets, 5), (n_b,), _B),
-            _view(_data(rets, 6), (n_b,), _B),
+        flags_rec = (
+            _view(_data(rets, 4), (n_rec, n_b), _B),
+            _view(_data(rets, 5), (n_rec, n_b), _B),
+            _view(_data(rets, 6), (n_rec, n_b), _B),
         )
         st = _data(rets, 18)
-        rows_s = (
-            _view(st, (n_v,), like),
-            _view(st + 8 * n_v, (n_v,), like),
-            _view(st + 16 * n_v, (n_v,), like),
-            _view(st + 24 * n_v, (n_v,), like),
-            _view(st + 32 * n_v, (n_v,), like),
-            _view(st + 40 * n_v, (n_v,), like),
-        )
-        sb0 = st + 48 * n_v
-        body_s = (
-            _view(sb0, (n_b, 3), like),
-            _view(sb0 + 24 * n_b, (n_b, 4), like),
-            _view(sb0 + 56 * n_b, (n_b, 3), like),
-            _view(sb0 + 80 * n_b, (n_b, 3), like),
-        )
-        flags_s = (
-            _view(sb0 + 104 * n_b, (n_b,), _B),
-            _view(sb0 + 112 * n_b, (n_b,), _B),
-            _view(sb0 + 120 * n_b, (n_b,), _B),
-        )
+        half = 8 * (6 * n_v + 16 * n_b)
+        rows_a = _scratch_rows(st, n_v, like)
+        rows_b = _scratch_rows(st + half, n_v, like)
+        body_a, flags_a = _scratch_body(st + 48 * n_v, n_b, like)
+        body_b, flags_b = _scratch_body(st + half + 48 * n_v, n_b, like)
+        t_box = _view(st + 2 * half, one, like)  # the time of the step, as bodies_step takes it
         rows_src, body_src, flags_src = rows_in, body_in, flags_in
+        rows_src_a = body_src_a = False  # whether the source is scratch copy a
         for step in range(n_s):
-            if (n_s - 1 - step) % 2 == 0:
-                rows_dst, body_dst, flags_dst = rows_out, body_out, flags_out
+            rec = (step + 1) % every == 0
+            r = (step + 1) // every - 1
+            if rec:
+                body_dst = (body_rec[0][r], body_rec[1][r], body_rec[2][r], body_rec[3][r])
+                flags_dst = (flags_rec[0][r], flags_rec[1][r], flags_rec[2][r])
+                body_dst_a = False
+            elif body_src_a:
+                body_dst, flags_dst, body_dst_a = body_b, flags_b, False
             else:
-                rows_dst, body_dst, flags_dst = rows_s, body_s, flags_s
+                body_dst, flags_dst, body_dst_a = body_a, flags_a, True
+            if (rec and n_rr == n_rec) or step == n_s - 1:
+                k = r if n_rr == n_rec else 0
+                rows_dst = (
+                    rows_rec[0][k],
+                    rows_rec[1][k],
+                    rows_rec[2][k],
+                    rows_rec[3][k],
+                    rows_rec[4][k],
+                    rows_rec[5][k],
+                )
+                rows_dst_a = False
+            elif rows_src_a:
+                rows_dst, rows_dst_a = rows_b, False
+            else:
+                rows_dst, rows_dst_a = rows_a, True
+            t_box[0] = t_now
             gk = (g[0], g[1], g[2]) + rows_src
             bodies_step(
                 cfg,
@@ -1324,7 +1371,7 @@ if HAVE_NUMBA:
                 moves[step],
                 cpoints[step],
                 cforces[step : step + 1],
-                t_now,
+                t_box,
                 _view(_data(args, 33), one, like),
                 _view(_data(args, 34), one, like),
                 dt,
@@ -1366,8 +1413,11 @@ if HAVE_NUMBA:
                 rows_dst,
                 like,
             )
-            t_now[0] = t_now[0] + dt[0]
+            t_now = like(t_now + dt[0])  # in the scene's dtype, as the JAX step
+            if rec:
+                t_rec[r] = t_now
             rows_src, body_src, flags_src = rows_dst, body_dst, flags_dst
+            rows_src_a, body_src_a = rows_dst_a, body_dst_a
         return 0
 
 
@@ -1460,16 +1510,21 @@ def _target(ft) -> str:
 
 def _call(scene, rest, rows, bs, t, ctrl):
     """One step by the custom call: returns what `jaxwater.scene._step_reference` returns."""
+    import jax
     import jax.numpy as jnp
 
     ctrls = tuple(jnp.expand_dims(jnp.asarray(c), 0) for c in ctrl)
-    return _call_steps(scene, rest, rows, bs, t, ctrls)[:5]
+    rows, bs, pts, nrm, frc, _ = _call_records(scene, rest, rows, bs, t, ctrls, 1, False)
+    return tuple(r[0] for r in rows), jax.tree.map(lambda a: a[0], bs), pts, nrm, frc
 
 
-def _call_steps(scene, rest, rows, bs, t, ctrls):
-    """The custom call itself: len(ctrls[0]) steps (ctrls = per-step move (n, 2), click
-    points (n, 3), click forces (n,)) in one call. Returns the new rows and `BodyState`, the
-    last step's push points, normals and forces, and the new time."""
+def _call_records(scene, rest, rows, bs, t, ctrls, every, rec_rows):
+    """The custom call itself: n = len(ctrls[0]) steps (ctrls = per-step move (n, 2), click
+    points (n, 3), click forces (n,)) in one call, keeping the state after every `every`
+    steps (n a multiple of it). Returns the water rows after each of them if rec_rows, else
+    after the last step only (leading axis n / every or 1), the `BodyState` and the time
+    after each of them (leading axis n / every), and the last step's push points, normals
+    and forces."""
     import jax
     import jax.numpy as jnp
 
@@ -1496,8 +1551,10 @@ def _call_steps(scene, rest, rows, bs, t, ctrls):
     )
     move, cpoint, cforce = ctrls
     n_s = int(np.shape(move)[0])
-    if n_s < 1:
-        raise ValueError(f"a native call needs at least 1 step; got {n_s}")
+    if n_s < 1 or every < 1 or n_s % every:
+        raise ValueError(f"a native call needs n >= 1 steps in whole records; got {n_s}, {every}")
+    n_rec = n_s // every
+    n_rr = n_rec if rec_rows else 1
     cfg[[_SINK, _BUOY, _CONTACT, _K, _NPAIR, _NW, _NV, _NSTEPS]] = (
         scene.sink,
         scene.buoyancy,
@@ -1508,6 +1565,7 @@ def _call_steps(scene, rest, rows, bs, t, ctrls):
         mesh.n_vertices,
         n_s,
     )
+    cfg[[_EVERY, _RECROWS]] = every, bool(rec_rows)
     x0, x1, z0, z1 = mesh.bounds
     cfgf = np.array([mesh.spacing, *mesh.origin, x0, x1, z0, z1, scene.floor_y], ft)
     slots = np.array(bd.sphere_slots, np.int32).reshape(-1, 2)
@@ -1561,13 +1619,13 @@ def _call_steps(scene, rest, rows, bs, t, ctrls):
     assert len(args) == N_ARGS
     sd = jax.ShapeDtypeStruct
     shapes = [
-        sd((n_b, 3), ft),
-        sd((n_b, 4), ft),
-        sd((n_b, 3), ft),
-        sd((n_b, 3), ft),
-        sd((n_b,), bool),
-        sd((n_b,), bool),
-        sd((n_b,), bool),
+        sd((n_rec, n_b, 3), ft),
+        sd((n_rec, n_b, 4), ft),
+        sd((n_rec, n_b, 3), ft),
+        sd((n_rec, n_b, 3), ft),
+        sd((n_rec, n_b), bool),
+        sd((n_rec, n_b), bool),
+        sd((n_rec, n_b), bool),
         sd((k_out, 3), ft),
         sd((k_out, 3), ft),
         sd((k_out,), ft),
@@ -1576,16 +1634,16 @@ def _call_steps(scene, rest, rows, bs, t, ctrls):
             (2 * _work_size_py(n_b, m_s, len(pairs), mesh.n_vertices, scene.waves.n_waves),),
             np.int32,
         ),
-        *(sd((mesh.n_vertices,), ft) for _ in range(6)),  # the water's new rows
-        sd((1,), ft),  # the new time
-        sd((_state_words(n_b, mesh.n_vertices),), np.int32),  # the carry's second copy
+        *(sd((n_rr, mesh.n_vertices), ft) for _ in range(6)),  # the water's rows
+        sd((n_rec,), ft),  # the time at each record
+        sd((_state_words(n_b, mesh.n_vertices),), np.int32),  # the carry between records
     ]
     # (input_output_aliases for the rows and the body state took the scan's carry copies
     # from 15 to 2 kernels a step, but measured slower: 0.44x against 0.55-0.64x of the
     # water-only rollout's steps/s, two interleaved runs.)
     out = jax.ffi.ffi_call(_target(ft), shapes, vmap_method="sequential")(*args)
     x, q, v, w, act, touched, in_contact, pts, nrm, frc, _ = out[:11]
-    t_new = out[17].reshape(jnp.shape(t))
+    t_rec = out[17].reshape((n_rec,) + jnp.shape(t))
     nbs = BodyState(
         position=x,
         orientation=q,
@@ -1595,7 +1653,7 @@ def _call_steps(scene, rest, rows, bs, t, ctrls):
         touched=touched,
         in_contact=in_contact,
     )
-    return tuple(out[11:17]), nbs, pts, nrm, frc, t_new
+    return tuple(out[11:17]), nbs, pts, nrm, frc, t_rec
 
 
 def _custom(reference, native_fn, args):
@@ -1628,15 +1686,16 @@ def scene_step(reference, scene, rest, rows, bs, t, ctrl):
     return _custom(reference, _call, (scene, rest, rows, bs, t, ctrl))
 
 
-def scene_steps(reference, scene, rest, carry, ctrls):
-    """`reference(scene, rest, carry, ctrls)`: the carry (rows, BodyState, t) after
-    len(ctrls[0]) steps, computed by one native call (no per-step loop around it), with the
-    reference's derivatives (a custom JVP)."""
+def scene_records(reference, scene, rest, carry, ctrls, every, rec_rows):
+    """`reference(scene, rest, carry, ctrls)`: the carry (rows, BodyState, t) after every
+    `every` of the len(ctrls[0]) steps, stacked (the rows only if rec_rows, else once at
+    the end), computed by one native call, with the reference's derivatives (a custom
+    JVP)."""
 
     def native_fn(scene, rest, carry, ctrls):
         rows, bs, t = carry
-        rows, nbs, _, _, _, t_new = _call_steps(scene, rest, rows, bs, t, ctrls)
-        return rows, nbs, t_new
+        rows, nbs, _, _, _, t_rec = _call_records(scene, rest, rows, bs, t, ctrls, every, rec_rows)
+        return rows, nbs, t_rec
 
     return _custom(reference, native_fn, (scene, rest, carry, ctrls))
 

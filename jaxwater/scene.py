@@ -33,6 +33,7 @@ leaves falls under gravity, and once its centre is below the floor level it is d
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -658,15 +659,6 @@ def _step(scene: Scene, rest, carry, ctrl):
     return (rows, nbs, t + scene.params.dt), frc
 
 
-def _steps(scene: Scene, rest, carry, ctrls):
-    """len(ctrls[0]) scene steps: one native call for all of them where `jaxwater._native`
-    serves the scene (on XLA CPU a loop costs microseconds an iteration, which at ~45 us a
-    step is a quarter of it), else a scan of the JAX step."""
-    if _native.supported(scene):
-        return _native.scene_steps(_steps_reference, scene, rest, carry, ctrls)
-    return _steps_reference(scene, rest, carry, ctrls)
-
-
 def _steps_reference(scene: Scene, rest, carry, ctrls):
     """`_steps` in JAX: a scan of `_step_reference` (the native call's derivative)."""
 
@@ -676,6 +668,32 @@ def _steps_reference(scene: Scene, rest, carry, ctrls):
         return (rows, nbs, t + scene.params.dt), None
 
     return lax.scan(body, carry, ctrls)[0]
+
+
+def _records_reference(scene: Scene, rest, carry, ctrls, every, rec_rows):
+    """What `jaxwater._native.scene_records` computes, in JAX (its derivative): the carry
+    after every `every` steps, stacked (the rows only if rec_rows, else once at the end)."""
+    n_rec = ctrls[0].shape[0] // every
+    xs = jax.tree_util.tree_map(lambda a: a.reshape((n_rec, every) + a.shape[1:]), ctrls)
+
+    def body(carry, ctrl):
+        carry = _steps_reference(scene, rest, carry, ctrl)
+        return carry, (carry if rec_rows else carry[1:])
+
+    final, stacked = lax.scan(body, carry, xs)
+    if rec_rows:
+        return stacked
+    return tuple(r[None] for r in final[0]), stacked[0], stacked[1]
+
+
+# A native call keeps at most this many bytes of records; longer runs take several calls.
+_RECORD_BYTES = 16 << 20
+
+
+def _records_per_call(n_out: int, per_record: int) -> int:
+    """The most records (a divisor of n_out) one native call keeps within _RECORD_BYTES."""
+    cap = max(1, _RECORD_BYTES // max(per_record, 1))
+    return max(d for d in range(1, min(n_out, cap) + 1) if n_out % d == 0)
 
 
 def _step_reference(scene: Scene, rest, rows, bs: BodyState, t, ctrl):
@@ -886,8 +904,12 @@ def simulate(
     *,
     record: str | Callable[[Scene, SceneState], Any] | None = "state",
 ) -> tuple[SceneState, Any]:
-    """Run the scene for n_steps fixed steps under `lax.scan` (jit-compiled; grad w.r.t. the
-    scene's WaterParams works).
+    """Run the scene for n_steps fixed steps, jit-compiled (grad w.r.t. the scene's
+    WaterParams works).
+
+    On the CPU the steps run natively, many to a call (`jaxwater._native`; without records
+    all of them in one call), else as a `lax.scan` of the JAX step; both give the same
+    states and derivatives.
 
     Args:
         scene: the `Scene`.
@@ -921,7 +943,7 @@ def simulate(
         raise ValueError(f"record must be 'state', 'bodies', None or a function; got {record!r}")
     state = scene.initial_state() if state is None else state
     _check_state(scene, state)
-    if record is None:  # nothing to keep between steps: run them all as one chunk
+    if record is None and n_steps > 0:  # nothing to keep between steps: one chunk of all
         every = n_steps
     return _simulate(scene, controls, state, n_steps, every, record)
 
@@ -931,18 +953,55 @@ def _simulate(scene, controls, state, n_steps, every, record):
     scene = _checked_scene(scene)
     rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
     n_out = n_steps // every
-    xs = jax.tree_util.tree_map(
-        lambda a: a.reshape((n_out, every) + a.shape[1:]),
-        (controls.move, controls.click_points, controls.click_forces),
-    )
+    ctrls = (controls.move, controls.click_points, controls.click_forces)
+    carry0 = (_to_rows(state.water), state.bodies, state.t)
+    if _native.supported(scene):
+        carry, recs = _simulate_native(scene, rest, carry0, ctrls, n_out, every, record)
+        return _to_scene_state(*carry), recs
+    xs = jax.tree_util.tree_map(lambda a: a.reshape((n_out, every) + a.shape[1:]), ctrls)
 
     def outer(carry, ctrl):
-        carry = _steps(scene, rest, carry, ctrl)
+        carry = _steps_reference(scene, rest, carry, ctrl)
         return carry, _record(record, scene, *carry)
 
-    carry0 = (_to_rows(state.water), state.bodies, state.t)
     carry, recs = lax.scan(outer, carry0, xs, length=n_out)
     return _to_scene_state(*carry), recs
+
+
+def _simulate_native(scene, rest, carry0, ctrls, n_out, every, record):
+    """`_simulate`'s loop with native calls: each call runs the steps of many records and
+    returns them stacked (XLA's loop around a call a step would cost ~14 us of a ~45 us
+    step), and the records are taken from them."""
+    rec_rows = record is not None and record != "bodies"
+    n_b = scene.bodies.n
+    per = (6 * scene.mesh.n_vertices if rec_rows else 0) * rest[0].dtype.itemsize + 64 * n_b
+    n_rec = 1 if (record is None or n_out == 0) else _records_per_call(n_out, per)
+    n_calls = n_out // n_rec
+    xs = jax.tree_util.tree_map(lambda a: a.reshape((n_calls, n_rec * every) + a.shape[1:]), ctrls)
+    reference = functools.partial(_records_reference, every=every, rec_rows=rec_rows)
+
+    def outer(carry, ctrl):
+        rows_st, bs_st, t_st = _native.scene_records(
+            reference, scene, rest, carry, ctrl, every, rec_rows
+        )
+        carry = (
+            tuple(r[-1] for r in rows_st),
+            jax.tree_util.tree_map(lambda a: a[-1], bs_st),
+            t_st[-1],
+        )
+        if record is None:
+            recs = None
+        elif record == "bodies":
+            recs = (bs_st, t_st)
+        else:
+            recs = jax.vmap(lambda rows, bs, t: _record(record, scene, rows, bs, t))(
+                rows_st, bs_st, t_st
+            )
+        return carry, recs
+
+    carry, recs = lax.scan(outer, carry0, xs, length=n_calls)
+    recs = jax.tree_util.tree_map(lambda a: a.reshape((n_out,) + a.shape[2:]), recs)
+    return carry, recs
 
 
 def _checked_scene(scene: Scene) -> Scene:

@@ -218,3 +218,81 @@ def test_vmap_over_springs_matches_the_reference():
     jax.clear_caches()
     np.testing.assert_allclose(np.asarray(nat), np.asarray(ref), atol=1e-4)
     assert float(nat[0, 1]) < float(nat[2, 1])  # the softer water sags more
+
+
+def _leaves_equal(a, b) -> bool:
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    return len(la) == len(lb) and all(
+        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb)
+    )
+
+
+def test_records_and_chunks_change_nothing(monkeypatch):
+    """One native call runs many steps and keeps the records; however the steps are cut
+    into calls and whatever is recorded, the states are bit for bit the same."""
+    scene = SCENES["paper, both bodies"]
+    n = 48
+    c = _controls(n)
+    final, _ = S.simulate(scene, c, record=None)  # all 48 steps in one call
+    _, states = S.simulate(scene, c, record="state")
+    f8, every8 = S.simulate(scene, c, record="state", record_every=8)
+    fb, bodies = S.simulate(scene, c, record="bodies")
+    ff, ys = S.simulate(scene, c, record=lambda sc, st: st.bodies.position[:, 1].sum())
+    monkeypatch.setattr(S, "_RECORD_BYTES", 1)  # one record a call
+    jax.clear_caches()
+    f1, states1 = S.simulate(scene, c, record="state")
+    jax.clear_caches()
+    for other in (f8, fb, ff, f1):
+        assert _leaves_equal(final, other)
+    assert _leaves_equal(jax.tree.map(lambda a: a[-1], states), final)
+    assert _leaves_equal(states, states1)
+    assert _leaves_equal(jax.tree.map(lambda a: a[7::8], states), every8)
+    assert _leaves_equal(bodies, (states.bodies, states.t))
+    np.testing.assert_array_equal(ys, np.asarray(states.bodies.position[:, :, 1]).sum(-1))
+    # the JAX path's records have the same structure, shapes and dtypes
+    with _native.use_native(False):
+        jax.clear_caches()
+        _, ref = S.simulate(scene, c, record="state", record_every=8)
+    jax.clear_caches()
+    assert jax.tree.structure(ref) == jax.tree.structure(every8)
+    for x, y in zip(jax.tree.leaves(ref), jax.tree.leaves(every8)):
+        assert (x.shape, x.dtype) == (y.shape, y.dtype)
+    np.testing.assert_array_equal(np.asarray(ref.t), np.asarray(every8.t))  # the same clock
+
+
+def _kernel_calls_and_loops(scene, n, every, record) -> tuple[int, int]:
+    low = S._simulate.lower(scene, S.Controls.idle(n), scene.initial_state(), n, every, record)
+    text = low.compile().compiled.as_text()
+    return text.count('custom_call_target="jaxwater_bodies_float32"'), text.count(" while(")
+
+
+def test_a_run_is_one_call_without_a_loop_around_it():
+    scene = SCENES["paper, both bodies"]
+    with _native.use_native(True):
+        jax.clear_caches()
+        no_records = _kernel_calls_and_loops(scene, 50, 50, None)  # as simulate(record=None)
+        recorded = _kernel_calls_and_loops(scene, 50, 1, "state")
+    jax.clear_caches()
+    assert no_records == (1, 0)
+    assert recorded == (1, 0)  # 50 records of 1 step: one call keeps them all
+
+
+def test_derivatives_through_recorded_calls_are_the_references():
+    """The custom JVP of a call of several steps and records is the JAX scan's."""
+    scene = S.paper_pool(body="small")
+    c = S.Controls.idle(6)
+
+    def ys(spring):
+        sc = scene.replace(params=scene.params.replace(spring=spring))
+        bodies, _ = S.simulate(sc, c, record="bodies", record_every=2)[1]
+        return jnp.sum(bodies.position[:, :, 1])
+
+    spring = jnp.asarray(20.0)
+    out = {}
+    for native in (True, False):
+        with _native.use_native(native):
+            jax.clear_caches()
+            out[native] = jax.jit(lambda s: jax.jvp(ys, (s,), (jnp.ones(()),)))(spring)
+    jax.clear_caches()
+    assert float(out[False][1]) != 0.0
+    np.testing.assert_allclose(np.array(out[True]), np.array(out[False]), rtol=1e-5)
