@@ -422,21 +422,24 @@ if HAVE_NUMBA:
             qy = b0 * ay + b1 * by_ + b2 * cy_
             qz = b0 * az + b1 * bz_ + b2 * cz_
             dx, dy, dz = p0 - qx, p1 - qy, p2 - qz
-            dd = dx * dx + dy * dy + dz * dz
-            dk = math.sqrt(max(dd, 1e-18))
-            wk = max(r - dk, 0.0) / dk
-            tri[9, k] = dd
+            tri[9, k] = dx * dx + dy * dy + dz * dz
             tri[10, k], tri[11, k], tri[12, k] = qx, qy, qz
             tri[13, k], tri[14, k], tri[15, k] = b0, b1, b2
-            tri[16, k], tri[17, k], tri[18, k] = wk * dx, wk * dy, wk * dz
-        best = 0
+            tri[16, k], tri[17, k], tri[18, k] = dx, dy, dz
+        # The bowl sum, sum of max(r - d, 0) / d * (p - q) over the triangles, in a loop of
+        # its own: its square root and division wait on the whole test above, and apart
+        # from it they overlap (and vectorise).
         avx = avy = avz = 0.0
-        for k in range(18):  # the first closest triangle; the bowl sum over all
+        for k in range(18):
+            dk = math.sqrt(max(tri[9, k], 1e-18))
+            wk = max(r - dk, 0.0) / dk
+            avx += wk * tri[16, k]
+            avy += wk * tri[17, k]
+            avz += wk * tri[18, k]
+        best = 0
+        for k in range(18):  # the first closest triangle
             if tri[9, k] < tri[9, best]:
                 best = k
-            avx += tri[16, k]
-            avy += tri[17, k]
-            avz += tri[18, k]
         k = best
         pcx, pcy, pcz = tri[10, k], tri[11, k], tri[12, k]
         w0, w1, w2 = tri[13, k], tri[14, k], tri[15, k]
