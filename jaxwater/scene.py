@@ -660,7 +660,7 @@ def _step(scene: Scene, rest, carry, ctrl):
 
 
 def _steps_reference(scene: Scene, rest, carry, ctrls):
-    """`_steps` in JAX: a scan of `_step_reference` (the native call's derivative)."""
+    """len(ctrls[0]) scene steps in JAX: a scan of `_step_reference`."""
 
     def body(carry, ctrl):
         rows, bs, t = carry
@@ -918,8 +918,9 @@ def simulate(
         state: starting `SceneState` (default: ``scene.initial_state()``).
         record_every: keep a record after every this many steps (n_steps a multiple of it).
         record: "state" (the `SceneState` with a leading axis), "bodies" ((BodyState, t)),
-            None, or a function (scene, SceneState) -> pytree (pass the same function object
-            between calls to reuse the compiled code).
+            None, or a function (scene, SceneState) -> pytree of JAX ops (pass the same
+            function object between calls to reuse the compiled code; on the native path it
+            is vmapped over the states one call returns).
 
     Returns:
         (final `SceneState`, records with a leading axis n_steps // record_every).
