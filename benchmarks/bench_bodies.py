@@ -1,8 +1,8 @@
 """Scene speed: steps/s of the paper pool with 3 and 16 bodies, beside the water-only rollout.
 
 Scene steps run natively (jaxwater._native): `simulate` without records runs all its steps
-as one custom call; recording every step makes it one call a step inside XLA's loop (the
-row "bodies recorded every step"). The row marked "JAX path" is the same scene with
+as one custom call; with records each call returns the states of many of them (the row
+"bodies recorded every step"). The row marked "JAX path" is the same scene with
 JAXWATER_NATIVE=0 (the JAX reference, ~500 XLA kernels a step).
 
 Everything in one run (ratios hold on a shared, noisy machine); medians of repeats. Target
