@@ -690,12 +690,6 @@ def _records_reference(scene: Scene, rest, carry, ctrls, every, rec_rows):
 _RECORD_BYTES = 16 << 20
 
 
-def _records_per_call(n_out: int, per_record: int) -> int:
-    """The most records (a divisor of n_out) one native call keeps within _RECORD_BYTES."""
-    cap = max(1, _RECORD_BYTES // max(per_record, 1))
-    return max(d for d in range(1, min(n_out, cap) + 1) if n_out % d == 0)
-
-
 def _step_reference(scene: Scene, rest, rows, bs: BodyState, t, ctrl):
     """One scene step in JAX: the bodies (`_bodies_phase`), then the water step with their
     pushes (jaxwater.step's rule, the same kernel, on (V,) rows). Returns (new rows, new
@@ -972,16 +966,16 @@ def _simulate(scene, controls, state, n_steps, every, record):
 def _simulate_native(scene, rest, carry0, ctrls, n_out, every, record):
     """`_simulate`'s loop with native calls: each call runs the steps of many records and
     returns them stacked (XLA's loop around a call a step would cost ~14 us of a ~45 us
-    step), and the records are taken from them."""
+    step), and the records are taken from them. Calls keep up to _RECORD_BYTES of records;
+    a last, shorter call takes what is left."""
     rec_rows = record is not None and record != "bodies"
     n_b = scene.bodies.n
     per = (6 * scene.mesh.n_vertices if rec_rows else 0) * rest[0].dtype.itemsize + 64 * n_b
-    n_rec = 1 if (record is None or n_out == 0) else _records_per_call(n_out, per)
-    n_calls = n_out // n_rec
-    xs = jax.tree_util.tree_map(lambda a: a.reshape((n_calls, n_rec * every) + a.shape[1:]), ctrls)
+    n_rec = 1 if record is None else max(1, min(n_out, _RECORD_BYTES // per))
+    n_calls, tail = divmod(n_out, n_rec)
     reference = functools.partial(_records_reference, every=every, rec_rows=rec_rows)
 
-    def outer(carry, ctrl):
+    def call(carry, ctrl):
         rows_st, bs_st, t_st = _native.scene_records(
             reference, scene, rest, carry, ctrl, every, rec_rows
         )
@@ -1000,8 +994,15 @@ def _simulate_native(scene, rest, carry0, ctrls, n_out, every, record):
             )
         return carry, recs
 
-    carry, recs = lax.scan(outer, carry0, xs, length=n_calls)
-    recs = jax.tree_util.tree_map(lambda a: a.reshape((n_out,) + a.shape[2:]), recs)
+    head = n_calls * n_rec * every
+    xs = jax.tree_util.tree_map(
+        lambda a: a[:head].reshape((n_calls, n_rec * every) + a.shape[1:]), ctrls
+    )
+    carry, recs = lax.scan(call, carry0, xs, length=n_calls)
+    recs = jax.tree_util.tree_map(lambda a: a.reshape((n_calls * n_rec,) + a.shape[2:]), recs)
+    if tail:
+        carry, last = call(carry, jax.tree_util.tree_map(lambda a: a[head:], ctrls))
+        recs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), recs, last)
     return carry, recs
 
 

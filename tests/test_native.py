@@ -241,11 +241,18 @@ def test_records_and_chunks_change_nothing(monkeypatch):
     monkeypatch.setattr(S, "_RECORD_BYTES", 1)  # one record a call
     jax.clear_caches()
     f1, states1 = S.simulate(scene, c, record="state")
+    # 5 records a call: 9 calls in a loop and a last one of 3
+    per_record = 6 * scene.mesh.n_vertices * 4 + 64 * scene.bodies.n
+    monkeypatch.setattr(S, "_RECORD_BYTES", 5 * per_record)
     jax.clear_caches()
-    for other in (f8, fb, ff, f1):
+    assert _kernel_calls_and_loops(scene, n, 1, "state") == (2, 1)
+    f5, states5 = S.simulate(scene, c, record="state")
+    jax.clear_caches()
+    for other in (f8, fb, ff, f1, f5):
         assert _leaves_equal(final, other)
     assert _leaves_equal(jax.tree.map(lambda a: a[-1], states), final)
     assert _leaves_equal(states, states1)
+    assert _leaves_equal(states, states5)
     assert _leaves_equal(jax.tree.map(lambda a: a[7::8], states), every8)
     assert _leaves_equal(bodies, (states.bodies, states.t))
     np.testing.assert_array_equal(ys, np.asarray(states.bodies.position[:, :, 1]).sum(-1))
