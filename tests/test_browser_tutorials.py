@@ -247,9 +247,11 @@ def test_pool_notebook_in_jupyterlab(lab, tmp_path):
             handle.click()
             for _ in range(4):
                 page.keyboard.press("ArrowRight")
+            # wait for all four steps to reach the kernel (under load they arrive one by one:
+            # a wait for the first of them once saw 21.5 of the 22.0), then check the value
             page.wait_for_function(
                 f"() => +document.querySelector('.jaxwater-pool-status').dataset.spring"
-                f" > {before['spring'] + 1.0}",
+                f" > {before['spring'] + 1.99}",
                 timeout=20_000,
             )
             assert _status(page)["spring"] == pytest.approx(before["spring"] + 2.0)
