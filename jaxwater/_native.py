@@ -1325,6 +1325,30 @@ if HAVE_NUMBA:
         t_box = _view(st + 2 * half, one, like)  # the time of the step, as bodies_step takes it
         rows_src, body_src, flags_src = rows_in, body_in, flags_in
         rows_src_a = body_src_a = False  # whether the source is scratch copy a
+        # the inputs that stay the same over the steps
+        slot_body = _view(_data(args, 2), (m_s,), _I32)
+        slot_sphere = _view(_data(args, 3), (m_s,), _I32)
+        push_body = _view(_data(args, 4), (k_p,), _I32)
+        push_off = _view(_data(args, 5), (k_p,), like)
+        pair_a = _view(_data(args, 6), (n_pair,), _I32)
+        pair_b = _view(_data(args, 7), (n_pair,), _I32)
+        spring = _view(_data(args, 33), one, like)
+        force_offset = _view(_data(args, 34), one, like)
+        gravity = _view(_data(args, 36), one, like)
+        rho = _view(_data(args, 37), one, like)
+        lin_drag = _view(_data(args, 38), one, like)
+        ang_drag = _view(_data(args, 39), one, like)
+        water_drag = _view(_data(args, 40), one, like)
+        mass = _view(_data(args, 41), (n_b,), like)
+        inertia = _view(_data(args, 42), (n_b, 3), like)
+        restitution = _view(_data(args, 43), (n_b,), like)
+        friction = _view(_data(args, 44), (n_b,), like)
+        brad = _view(_data(args, 45), (n_b,), like)
+        volume = _view(_data(args, 46), (n_b,), like)
+        s_off = _view(_data(args, 47), (n_b, n_p, 3), like)
+        s_rad = _view(_data(args, 48), (n_b, n_p), like)
+        s_vol = _view(_data(args, 49), (n_b, n_p), like)
+        damping = _view(_data(args, 50), one, like)
         for step in range(n_s):
             rec = (step + 1) % every == 0
             r = (step + 1) // every - 1
@@ -1356,12 +1380,12 @@ if HAVE_NUMBA:
             bodies_step(
                 cfg,
                 cfgf,
-                _view(_data(args, 2), (m_s,), _I32),
-                _view(_data(args, 3), (m_s,), _I32),
-                _view(_data(args, 4), (k_p,), _I32),
-                _view(_data(args, 5), (k_p,), like),
-                _view(_data(args, 6), (n_pair,), _I32),
-                _view(_data(args, 7), (n_pair,), _I32),
+                slot_body,
+                slot_sphere,
+                push_body,
+                push_off,
+                pair_a,
+                pair_b,
                 gk,
                 wv,
                 body_src[0],
@@ -1375,23 +1399,23 @@ if HAVE_NUMBA:
                 cpoints[step],
                 cforces[step : step + 1],
                 t_box,
-                _view(_data(args, 33), one, like),
-                _view(_data(args, 34), one, like),
+                spring,
+                force_offset,
                 dt,
-                _view(_data(args, 36), one, like),
-                _view(_data(args, 37), one, like),
-                _view(_data(args, 38), one, like),
-                _view(_data(args, 39), one, like),
-                _view(_data(args, 40), one, like),
-                _view(_data(args, 41), (n_b,), like),
-                _view(_data(args, 42), (n_b, 3), like),
-                _view(_data(args, 43), (n_b,), like),
-                _view(_data(args, 44), (n_b,), like),
-                _view(_data(args, 45), (n_b,), like),
-                _view(_data(args, 46), (n_b,), like),
-                _view(_data(args, 47), (n_b, n_p, 3), like),
-                _view(_data(args, 48), (n_b, n_p), like),
-                _view(_data(args, 49), (n_b, n_p), like),
+                gravity,
+                rho,
+                lin_drag,
+                ang_drag,
+                water_drag,
+                mass,
+                inertia,
+                restitution,
+                friction,
+                brad,
+                volume,
+                s_off,
+                s_rad,
+                s_vol,
                 body_dst[0],
                 body_dst[1],
                 body_dst[2],
@@ -1409,9 +1433,9 @@ if HAVE_NUMBA:
                 pts,
                 nrm,
                 frc,
-                _view(_data(args, 33), one, like),
-                _view(_data(args, 50), one, like),
-                _view(_data(args, 34), one, like),
+                spring,
+                damping,
+                force_offset,
                 dt,
                 rows_dst,
                 like,
