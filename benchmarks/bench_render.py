@@ -1,7 +1,9 @@
 """Benchmark of jaxwater.render: frames per second, headless (EGL; llvmpipe on a CPU-only machine).
 
 Rows: the paper pool (31 x 41 vertices) with three bodies, all passes (ripples, opaque,
-water) at 1280 x 720 with the readback; the same at 640 x 360; a 256 x 256 vertex mesh with
+water) at 1280 x 720 with the readback, one `render` call a frame and as a sequence
+(`render_frames`, which overlaps a frame's drawing with the last one's rasterising), in
+alternating blocks; the same at 640 x 360; a 256 x 256 vertex mesh with
 the same bodies at 1280 x 720; and a pyvista off-screen screenshot of that 256^2 mesh at
 1280 x 720 (update the points, render, read back), all in the same run; then the paper pool's
 frame split into its passes. Medians over repeats; CPU ms per frame counts all threads
@@ -60,6 +62,56 @@ def _renderer_case(width, height, scene, n_frames):
 
     try:
         return _time_frames(frame, n_frames)
+    finally:
+        r.release()
+
+
+def _sequence_vs_single(width, height, scene, n_frames=20, blocks=8):
+    """(render() a frame at a time, render_frames): median wall, CPU and main-thread seconds
+    per frame, in alternating blocks of ``n_frames`` on one renderer, so that both see the
+    same host. Each block of the sequence is one render_frames call (its first frame has
+    nothing to overlap with, as in real use)."""
+    from jaxwater import render as R
+
+    r = R.Renderer(width, height)
+    rip = R.Ripples(seed=0)
+
+    def args(k):
+        b = dict(scene["bodies"])
+        b["position"] = scene["bodies"]["position"] + np.array([0.02 * k, 0, 0], np.float32)
+        return dict(
+            vertices=scene["vertices"],
+            mesh=scene["mesh"],
+            t=scene["t"] + 0.02 * k,
+            waves=scene["waves"],
+            bodies=b,
+            ripples=rip,
+        )
+
+    def single(k0):
+        for k in range(k0, k0 + n_frames):
+            r.render(**args(k))
+
+    def sequence(k0):
+        for _ in r.render_frames(args(k) for k in range(k0, k0 + n_frames)):
+            pass
+
+    try:
+        single(0)
+        sequence(0)  # warm: shader variants compile on first use
+        times = {single: [], sequence: []}
+        for b in range(blocks):
+            for fn in (single, sequence) if b % 2 == 0 else (sequence, single):
+                c0, m0, t0 = _cpu(), time.thread_time(), time.perf_counter()
+                fn(n_frames * b)
+                times[fn].append(
+                    (
+                        (time.perf_counter() - t0) / n_frames,
+                        (_cpu() - c0) / n_frames,
+                        (time.thread_time() - m0) / n_frames,
+                    )
+                )
+        return [tuple(float(x) for x in np.median(times[fn], axis=0)) for fn in (single, sequence)]
     finally:
         r.release()
 
@@ -168,12 +220,10 @@ def main() -> None:
     big = R.example_scene(size=(25.5, 25.5), spacing=0.1, seconds=1.0)
     assert big["mesh"].shape == (256, 256)
     with Steal() as steal:
+        one, seq = _sequence_vs_single(1280, 720, pool)
         rows = [
-            (
-                "paper pool 31x41, 3 bodies, all passes",
-                "1280x720",
-                *_renderer_case(1280, 720, pool, 20),
-            ),
+            ("paper pool 31x41, 3 bodies, all passes, render()", "1280x720", *one),
+            ("paper pool 31x41, 3 bodies, all passes, render_frames()", "1280x720", *seq),
             (
                 "paper pool 31x41, 3 bodies, all passes",
                 "640x360",
@@ -224,7 +274,11 @@ def main() -> None:
         "rasterise, and only less work per frame raises its rate; well above 1, a renderer "
         "that overlaps frames could gain."
     )
-    ratio = rows[3][2] / rows[2][2]
+    print(
+        f"\nrender_frames gives {rows[0][2] / rows[1][2]:.2f}x the frames per second of one "
+        "render() call a frame (same run, alternating blocks of 20 frames)."
+    )
+    ratio = rows[4][2] / rows[3][2]
     print(
         f"\n256^2 mesh at 1280x720: jaxwater.render (all passes) is {ratio:.1f}x the frame rate"
         " of a pyvista screenshot of the same mesh (same run)."

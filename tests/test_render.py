@@ -225,6 +225,84 @@ def _moving_pool_frames(r, camera, n=8):
     return out
 
 
+def _moving_pool_args(camera, n=8):
+    """The frames of _moving_pool_frames as render_frames dicts (their own Ripples)."""
+    s = R.example_scene()
+    rip = R.Ripples(seed=0)
+    for k in range(n):
+        b = dict(s["bodies"])
+        b["position"] = s["bodies"]["position"] + np.array([0.3 * k, 0, 0.1 * k], np.float32)
+        yield dict(
+            vertices=s["vertices"],
+            mesh=s["mesh"],
+            t=s["t"] + 0.1 * k,
+            waves=s["waves"],
+            bodies=b,
+            camera=camera,
+            ripples=rip,
+        )
+
+
+@pytest.mark.parametrize("sort", [False, True])
+@pytest.mark.parametrize("camera", ["three_quarter", "top"])
+def test_render_frames_gives_the_frames_of_render(renderer, camera, sort, monkeypatch):
+    # A sequence overlaps each frame's drawing with the last one's rasterising, in two
+    # alternating sets of targets; every frame must be the one render() gives, bit for bit
+    # (with the variant sort too, whose index buffer the sequence writes between frames).
+    from jaxwater.render import _renderer
+
+    if sort:
+        monkeypatch.setattr(_renderer, "_CULL_MIN_PIXELS", 0)
+    one = _moving_pool_frames(renderer, camera)
+    seq = list(renderer.render_frames(_moving_pool_args(camera)))
+    assert len(seq) == len(one) == 8
+    for a, b in zip(one, seq, strict=True):
+        assert b.shape == (H, W, 3) and b.dtype == np.uint8
+        assert np.array_equal(a, b)
+    assert len({f.ctypes.data for f in seq}) == len(seq)  # each frame its own buffer
+    assert not np.array_equal(seq[0], seq[-1])  # (the bodies moved)
+    # and the renderer is back to single frames afterwards
+    assert np.array_equal(_moving_pool_frames(renderer, camera, n=3)[-1], one[2])
+
+
+def test_render_frames_beside_another_renderer_and_closed_early(renderer):
+    # the caller may draw with another renderer (its own context) between frames, and may
+    # stop early: the renderer is usable again at once
+    want = _moving_pool_frames(renderer, "three_quarter")
+    other = R.Renderer(W, H)
+    try:
+        got, others = [], []
+        for k, f in enumerate(renderer.render_frames(_moving_pool_args("three_quarter"))):
+            got.append(f)
+            others.append(other.render(*_plain(), camera="top"))
+            if k == 4:
+                break
+        assert all(np.array_equal(a, b) for a, b in zip(want[:5], got, strict=True))
+        assert all(np.array_equal(o, others[0]) for o in others)
+    finally:
+        other.release()
+    assert np.array_equal(_moving_pool_frames(renderer, "three_quarter", n=1)[0], want[0])
+
+
+def test_render_frames_bad_input_and_calls_during_a_sequence(renderer):
+    v, mesh = _plain()
+    with pytest.raises(TypeError, match="frame 0 must be a dict"):
+        list(renderer.render_frames([v]))
+    with pytest.raises(TypeError, match="frame 1 needs 'vertices'.*got \\['speed'"):
+        list(renderer.render_frames([dict(vertices=v, mesh=mesh), dict(speed=1)]))
+    with pytest.raises(ValueError, match="vertices must be finite"):
+        list(renderer.render_frames([dict(vertices=np.full_like(v, np.nan), mesh=mesh)]))
+    frames = renderer.render_frames(dict(vertices=v, mesh=mesh) for _ in range(3))
+    first = next(frames)
+    with pytest.raises(RuntimeError, match="Renderer.render: this Renderer is rendering a seq"):
+        renderer.render(v, mesh)
+    with pytest.raises(RuntimeError, match="already rendering a sequence"):
+        renderer.render_frames([])
+    rest = list(frames)
+    assert len(rest) == 2 and all(np.array_equal(first, f) for f in rest)
+    assert np.array_equal(renderer.render(v, mesh), first)  # a failed sequence leaves it usable
+
+
 @pytest.mark.parametrize("camera", ["three_quarter", "top"])
 def test_shader_variants_leave_the_pixels_unchanged(renderer, camera, monkeypatch):
     # Triangles are drawn with the foam / ripple terms left out where _cull shows they are
@@ -358,6 +436,44 @@ def test_draw_into_a_given_framebuffer_matches_render(renderer):
     fbo.release()
     # a window's framebuffer is bottom row first
     assert np.abs(drawn[::-1].astype(int) - img).max() <= 2
+
+
+def test_drawing_ahead_shows_each_frame_one_turn_later(renderer):
+    # jaxwater.play's loop: start frame k, show frame k - 1, finish frame k. Each frame shown
+    # must be the one draw() gives for the same inputs, also across the two sets of targets.
+    fbo = renderer.ctx.simple_framebuffer((W, H))
+
+    def read():
+        return np.frombuffer(fbo.read(components=3, alignment=1), np.uint8).reshape(H, W, 3)
+
+    args = list(_moving_pool_args("three_quarter", n=5))
+    want = []
+    for a in _moving_pool_args("three_quarter", n=5):  # (a fresh Ripples)
+        renderer.draw(**a, framebuffer=fbo)
+        want.append(read())
+    with pytest.raises(RuntimeError, match="present: no finished frame"):
+        renderer.present(fbo)
+    with pytest.raises(RuntimeError, match="finish_ahead: no frame started"):
+        renderer.finish_ahead()
+    shown = []
+    for k, a in enumerate(args):
+        renderer.draw_ahead(**a)
+        if k == 0:
+            with pytest.raises(RuntimeError, match="the frame before was not finished"):
+                renderer.draw_ahead(**a)
+            assert not renderer.has_frame
+        else:
+            renderer.present(fbo)
+            shown.append(read())
+        renderer.finish_ahead()
+        assert renderer.has_frame
+    renderer.present(fbo)
+    shown.append(read())
+    fbo.release()
+    assert len(shown) == len(want)
+    for a, b in zip(want, shown, strict=True):
+        assert np.array_equal(a, b)
+    assert not np.array_equal(shown[0], shown[-1])
 
 
 def test_draw_into_a_larger_framebuffer_stretches_the_frame(renderer):

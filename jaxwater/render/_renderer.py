@@ -13,14 +13,21 @@ Rendering module: takes arrays (water vertices, body dicts), never solver object
 Per frame only the water vertices (one float texture), the body instances and the ripple
 instances are written, and `render` reads the frame back once. llvmpipe (Mesa's CPU
 rasteriser) sets up triangles on one thread, so the static geometry is kept low-poly.
+`render_frames` pipelines a sequence: frame k + 1's inputs, opaque and ripple passes go into
+a second set of frame and ripple targets while frame k's water pass is still rasterising on
+llvmpipe's threads; frame k is read back only then, and frame k + 1's water pass is drawn and
+flushed before frame k goes to the caller.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import dataclasses
 import functools
 import math
 import re
+from collections.abc import Iterable, Iterator
 from importlib import resources
 
 import numpy as np
@@ -37,6 +44,8 @@ _MAX_WAVES = 8
 _SYSTEM_PACKAGES = "libegl1 and libgl1-mesa-dri"
 AMBIENT_SKY = (0.36, 0.4, 0.46)
 AMBIENT_GROUND = (0.22, 0.2, 0.19)
+# the keys a frame of `Renderer.render_frames` may have (render's arguments)
+_FRAME_KEYS = frozenset(("vertices", "mesh", "t", "waves", "bodies", "camera", "ripples"))
 
 
 class OpenGLUnavailableError(RuntimeError):
@@ -235,6 +244,38 @@ def _mat(m: np.ndarray) -> bytes:
     return np.ascontiguousarray(m.T, dtype=np.float32).tobytes()  # OpenGL is column-major
 
 
+@functools.cache
+def _gl_flush():
+    """glFlush of the GL library (libglvnd dispatches it to the current context, EGL or GLX),
+    or None where no such library loads. moderngl has no flush."""
+    for name in ("libOpenGL.so.0", "libGL.so.1", ctypes.util.find_library("GL")):
+        if not name:
+            continue
+        try:
+            fn = ctypes.CDLL(name).glFlush
+        except (OSError, AttributeError):
+            continue
+        fn.restype, fn.argtypes = None, []
+        return fn
+    return None
+
+
+def _flush(ctx) -> None:
+    """Send the commands issued so far to the rasteriser without waiting for them (glFlush):
+    llvmpipe starts rasterising a framebuffer's commands only at a flush, a framebuffer
+    change or a read."""
+    fn = _gl_flush()
+    if fn is not None:
+        fn()
+    else:  # binding and clearing another framebuffer flushes on Mesa too
+        fbo = getattr(ctx, "_jaxwater_flush_fbo", None)
+        if fbo is None:
+            fbo = ctx.framebuffer([ctx.renderbuffer((1, 1))])
+            ctx._jaxwater_flush_fbo = fbo
+        fbo.use()  # (every pass binds its own framebuffer: nothing to restore)
+        fbo.clear()
+
+
 def _current(method):
     """Make a Renderer's own (standalone) context current before the method runs, and leave
     it current (so raw ``renderer.ctx`` calls after it work): several headless renderers
@@ -244,6 +285,11 @@ def _current(method):
     def wrapper(self, *args, **kwargs):
         if self.ctx is None:
             raise RuntimeError("this Renderer was released; create a new one")
+        if self._sequence:
+            raise RuntimeError(
+                f"Renderer.{method.__name__}: this Renderer is rendering a sequence "
+                "(render_frames); finish the sequence or close its generator first"
+            )
         if self._own_ctx:  # a borrowed (window) context is the window's to make current
             self.ctx.__enter__()
         return method(self, *args, **kwargs)
@@ -290,6 +336,9 @@ class Renderer:
         self._own_ctx = ctx is None
         self.ctx = create_context() if ctx is None else ctx
         self._cull_bodies = True
+        self._sequence = False  # True while a render_frames generator runs
+        self._ahead = None  # draw_ahead's frame, until finish_ahead
+        self._shown = None  # the slot of the last frame finish_ahead finished
         # None, or a callable given each pass's name as the pass is issued (for timing)
         self._pass_mark = None
         self._flip = True  # set per frame by _camera_uniforms (render: True, draw: False)
@@ -400,12 +449,13 @@ class Renderer:
         self._scene_depth.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self._scene_color.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self._copy_fbo = ctx.framebuffer([self._scene_color], self._scene_depth)
-        self._frame_color = ctx.texture(size, 4)
-        self._frame_depth = ctx.depth_texture(size)
-        self._final_fbo = ctx.framebuffer([self._frame_color], self._frame_depth)
-        # colour only: `draw` blits this to the caller's framebuffer (a blit with depth needs
-        # matching depth formats, which a window's need not have)
-        self._present_fbo = ctx.framebuffer([self._frame_color])
+        # the frame's colour + depth and the ripple layer, per slot: `render` uses slot 0,
+        # `render_frames` alternates two, so that one frame is drawn while the other is
+        # rasterised (see _use_slot)
+        self._slots: list[dict] = []
+        self._ripple_tex = self._ripple_fbo = None
+        self._mesh_key = None
+        self._use_slot(0)
         # the floor never moves: drawn once per camera into its own colour + depth pair and
         # blitted under the bodies each frame (a full-screen pass saved per frame)
         self._floor_color = ctx.texture(size, 4)
@@ -424,7 +474,39 @@ class Renderer:
                 self._set_uniform(prog, name, u)
         self._set_style_uniforms()
         self._mesh_key = None
-        self._ripple_tex = None
+
+    def _use_slot(self, i: int) -> None:
+        """Point the per-frame targets (_frame_color, _frame_depth, _final_fbo, _present_fbo,
+        and the ripple layer once a mesh is set) at slot i, making it on first use."""
+        ctx = self.ctx
+        while len(self._slots) <= i:
+            size = (self.width, self.height)
+            color, depth = ctx.texture(size, 4), ctx.depth_texture(size)
+            self._slots.append(
+                dict(
+                    color=color,
+                    depth=depth,
+                    final=ctx.framebuffer([color], depth),
+                    # colour only: `draw` blits this to the caller's framebuffer (a blit
+                    # with depth needs matching depth formats, which a window's need not have)
+                    present=ctx.framebuffer([color]),
+                    ripple=None,
+                )
+            )
+        slot = self._slots[i]
+        if slot["ripple"] is None and self._mesh_key is not None:
+            slot["ripple"] = self._ripple_target()
+        self._slot = i
+        self._frame_color, self._frame_depth = slot["color"], slot["depth"]
+        self._final_fbo, self._present_fbo = slot["final"], slot["present"]
+        if slot["ripple"] is not None:
+            self._ripple_tex, self._ripple_fbo = slot["ripple"]
+
+    def _ripple_target(self):
+        """A (texture, framebuffer) pair for the ripple layer of the current mesh."""
+        tex = self.ctx.texture(self._ripple_size, 1)  # unorm8: additive blending clamps at 1
+        tex.repeat_x = tex.repeat_y = False
+        return tex, self.ctx.framebuffer([tex])
 
     def _set_uniform(self, prog, name, value):
         if name in prog:
@@ -516,12 +598,13 @@ class Renderer:
         res = self.ripple_resolution
         scale = res / max(rect[2], rect[3])
         rsize = (max(8, round(rect[2] * scale)), max(8, round(rect[3] * scale)))
-        if self._ripple_tex is not None:
-            self._ripple_fbo.release()
-            self._ripple_tex.release()
-        self._ripple_tex = ctx.texture(rsize, 1)  # unorm8: additive blending clamps at 1
-        self._ripple_tex.repeat_x = self._ripple_tex.repeat_y = False
-        self._ripple_fbo = ctx.framebuffer([self._ripple_tex])
+        for slot in self._slots:  # each slot's layer, made again for this mesh's size
+            if slot["ripple"] is not None:
+                tex, fbo = slot["ripple"]
+                fbo.release()
+                tex.release()
+                slot["ripple"] = None
+        self._ripple_size = rsize
         self._ripple_rect = rect
         # world size of one ripple texel: the layer is bilinear, so it reads non-zero up to
         # a texel beyond the rings' quads
@@ -530,6 +613,7 @@ class Renderer:
         self._p_water["pool"].value = rect
         self._mesh_key = key
         self._mesh = mesh
+        self._use_slot(self._slot)
 
     def _floor_colors(self, fv: np.ndarray) -> np.ndarray:
         """Lit colour per floor vertex (flat faces, a fixed sun): the same Lambert + hemisphere
@@ -740,18 +824,18 @@ class Renderer:
         return p
 
     def _variant_ranges(self, v, waves, t, bodies, cam, parts):
-        """Sort the water triangles by shader variant into the index buffer; returns
-        [(foam, ripples, first index, index count)] (see _cull for why it is exact).
+        """Sort the water triangles by shader variant; returns [(foam, ripples, first index,
+        index count)] and the index buffer's new contents (None: keep them) (see _cull for
+        why it is exact).
 
         Small frames (up to `_CULL_MIN_PIXELS`) draw every triangle with the full variant
         instead: the same pixels (a variant only leaves out terms that are 0 there), and the
         sorting's CPU time (~1 ms) is more than the shading it saves at that size."""
         if self.width * self.height <= _CULL_MIN_PIXELS:
-            if self._water_sorted:  # the index buffer holds a sorted order
-                self._water_ibo.write(np.ascontiguousarray(self._tris).tobytes())
-                self._water_sorted = False
+            # (mesh order, written only when the buffer holds a sorted one)
+            data = np.ascontiguousarray(self._tris) if self._water_sorted else None
             # without live rings the ripple layer may not have been cleared: no RIPPLES
-            return [(True, parts is not None, 0, 3 * len(self._tris))]
+            return [(True, parts is not None, 0, 3 * len(self._tris))], data
         s = self.style
         # the thickness below which foam can show, plus a margin for depth precision
         thin = s.foam_distance * self._foam_max / s.foam_amount
@@ -783,15 +867,13 @@ class Renderer:
             ring_grid=grid,
         )
         order = np.argsort(cls, kind="stable")
-        self._water_ibo.write(np.ascontiguousarray(self._tris[order]).tobytes())
-        self._water_sorted = True
         counts = np.bincount(cls, minlength=4)
         out, first = [], 0
         for c in range(4):
             if counts[c]:
                 out.append((bool(c & FOAM), bool(c & RIPPLES), first, 3 * int(counts[c])))
                 first += 3 * int(counts[c])
-        return out
+        return out, np.ascontiguousarray(self._tris[order])
 
     def _water_vao(self, ortho: bool, foam: bool, ripples: bool):
         key = (ortho, foam, ripples)
@@ -802,11 +884,13 @@ class Renderer:
             )
         return self._water_vaos[key]
 
-    def _water_pass(self, v, waves, t, bodies, cam, parts) -> None:
+    def _water_pass(self, v, cam, ranges, indices) -> None:
         import moderngl
 
-        ranges = self._variant_ranges(v, waves, t, bodies, cam, parts)
         ctx = self.ctx
+        if indices is not None:
+            self._water_ibo.write(indices.tobytes())
+            self._water_sorted = indices is not self._tris  # (mesh order: the same array)
         # the water samples the opaque colour/depth while depth-testing against them: copy
         ctx.copy_framebuffer(self._copy_fbo, self._final_fbo)
         self._final_fbo.use()
@@ -825,7 +909,11 @@ class Renderer:
             vao = self._water_vao(cam.ortho, foam, ripples)
             vao.render(moderngl.TRIANGLES, vertices=count, first=first)
 
-    def _frame(self, flip, vertices, mesh, t, waves, bodies, camera, ripples):
+    def _front(self, flip, vertices, mesh, t, waves, bodies, camera, ripples):
+        """A frame's work up to its water pass: the inputs, the opaque and ripple passes
+        (drawn into the current slot) and the water's triangle sort. It touches nothing the
+        previous frame's water pass reads, so `render_frames` runs it while that frame is
+        still being rasterised. Returns what `_back` needs."""
         mark = self._pass_mark  # benchmarks/bench_render.py times the passes with it
         v, t = self._inputs(vertices, mesh, waves, t)
         b = check_bodies(bodies)
@@ -842,9 +930,17 @@ class Renderer:
         parts = self._ripple_pass(ripples, b, v, waves, t)
         if mark:
             mark("ripples")
-        self._water_pass(v, waves, t, b, cam, parts)
-        if mark:
-            mark("water")
+        ranges, indices = self._variant_ranges(v, waves, t, b, cam, parts)
+        return v, cam, ranges, indices
+
+    def _back(self, front) -> None:
+        """The water pass of a frame `_front` prepared (in the same slot)."""
+        self._water_pass(*front)
+        if self._pass_mark:
+            self._pass_mark("water")
+
+    def _frame(self, flip, vertices, mesh, t, waves, bodies, camera, ripples):
+        self._back(self._front(flip, vertices, mesh, t, waves, bodies, camera, ripples))
 
     # ---- public ---------------------------------------------------------------------------
     @_current
@@ -873,14 +969,85 @@ class Renderer:
             camera: "three_quarter", "top" or a `Camera`.
             ripples: a `Ripples` to update with these bodies at t and draw, or None.
         """
+        self._shown = self._ahead = None
+        self._use_slot(0)
         self._frame(True, vertices, mesh, t, waves, bodies, camera, ripples)
+        return self._read(0)
+
+    def _read(self, slot: int) -> np.ndarray:
         # read as RGBA and drop the alpha in a view: Mesa packs RGBA rows with a copy, RGB ones
         # pixel by pixel (0.4 against 1.5 ms at 1280x720)
         rgba = np.empty((self.height, self.width, 4), np.uint8)
-        self._present_fbo.read_into(rgba, components=4, alignment=1)
+        self._slots[slot]["present"].read_into(rgba, components=4, alignment=1)
         if self._pass_mark:
             self._pass_mark("readback")
         return rgba[..., :3]
+
+    def render_frames(self, frames: Iterable[dict]) -> Iterator[np.ndarray]:
+        """Render a sequence of frames; yields each as `render` returns it, in order.
+
+        ``frames`` yields dicts of `render`'s arguments (``vertices`` and any of ``mesh``,
+        ``t``, ``waves``, ``bodies``, ``camera``, ``ripples``). The frames are the same,
+        pixel for pixel, as one `render` call each, but come faster: each frame is prepared
+        and drawn up to its water pass while the one before is still being rasterised (Mesa's
+        llvmpipe rasterises on worker threads), and it is rasterised while the caller works on
+        the frame before it (encoding a video, say). Don't call the renderer's other methods
+        until the sequence is done (or the generator closed): they raise RuntimeError.
+        """
+        if self.ctx is None:
+            raise RuntimeError("this Renderer was released; create a new one")
+        if self._sequence:
+            raise RuntimeError("this Renderer is already rendering a sequence (render_frames)")
+        if self._ahead is not None:
+            raise RuntimeError("render_frames: a draw_ahead frame is not finished (finish_ahead)")
+        self._shown = None
+        return self._frames_iter(frames)
+
+    def _frames_iter(self, frames):
+        if self._sequence:  # (two generators made before either started)
+            raise RuntimeError("this Renderer is already rendering a sequence (render_frames)")
+        self._sequence = True
+        try:
+            pending = None  # the slot of the frame drawn but not read yet
+            for k, f in enumerate(frames):
+                kw = self._frame_args(f, k)
+                if self.ctx is None:
+                    raise RuntimeError("this Renderer was released during render_frames")
+                if self._own_ctx:  # the caller may have drawn with another context meanwhile
+                    self.ctx.__enter__()
+                self._use_slot(0 if pending is None else 1 - pending)
+                front = self._front(True, **kw)
+                out = None if pending is None else self._read(pending)
+                self._back(front)
+                _flush(self.ctx)  # start rasterising this frame while the caller has the last
+                pending = self._slot
+                if out is not None:
+                    yield out
+            if pending is not None:
+                if self._own_ctx:
+                    self.ctx.__enter__()
+                yield self._read(pending)
+        finally:
+            self._sequence = False
+            if self.ctx is not None:
+                self._use_slot(0)
+
+    @staticmethod
+    def _frame_args(f, k: int) -> dict:
+        if not isinstance(f, dict):
+            raise TypeError(
+                f"render_frames: frame {k} must be a dict of render() arguments; got "
+                f"{type(f).__name__}"
+            )
+        unknown = set(f) - _FRAME_KEYS
+        if unknown or "vertices" not in f:
+            raise TypeError(
+                f"render_frames: frame {k} needs 'vertices' and takes only {sorted(_FRAME_KEYS)}"
+                f"; got {sorted(f)}"
+            )
+        kw = dict(mesh=None, t=0.0, waves=None, bodies=None, camera="three_quarter", ripples=None)
+        kw.update(f)
+        return kw
 
     @_current
     def draw(
@@ -898,15 +1065,70 @@ class Renderer:
         without reading it back. Same arguments as `render`. A framebuffer of another size
         than the renderer's gets the frame stretched over all of it (linear filtering), as
         `jaxwater.play` does for dynamic resolution."""
+        target = self.ctx.detect_framebuffer() if framebuffer is None else framebuffer
+        self._shown = self._ahead = None
+        self._use_slot(0)
+        self._frame(False, vertices, mesh, t, waves, bodies, camera, ripples)
+        self._present(target, 0)
+
+    # A real-time loop (jaxwater.play) draws frames ahead: the frame of this turn up to its
+    # water pass (draw_ahead) while the last turn's is still rasterising, then shows the last
+    # turn's (present), then sends this turn's water pass to the rasteriser (finish_ahead),
+    # which rasterises it while the loop runs the next turn's physics. One frame of latency,
+    # in exchange for a machine whose cores are kept busy.
+    @_current
+    def draw_ahead(
+        self,
+        vertices,
+        mesh=None,
+        t=0.0,
+        waves=None,
+        bodies=None,
+        camera="three_quarter",
+        ripples=None,
+    ) -> None:
+        """Start a frame for `present` (same arguments as `draw`): its inputs, opaque and
+        ripple passes go into the targets the last finished frame does not hold. Call
+        `finish_ahead` after `present`-ing the frame before."""
+        if self._ahead is not None:
+            raise RuntimeError("draw_ahead: the frame before was not finished (finish_ahead)")
+        self._use_slot(0 if self._shown is None else 1 - self._shown)
+        self._ahead = self._front(False, vertices, mesh, t, waves, bodies, camera, ripples)
+
+    @_current
+    def finish_ahead(self) -> None:
+        """Issue the water pass of the frame `draw_ahead` started and flush it to the
+        rasteriser; it becomes the frame `present` shows."""
+        if self._ahead is None:
+            raise RuntimeError("finish_ahead: no frame started (draw_ahead)")
+        front, self._ahead = self._ahead, None
+        self._back(front)
+        _flush(self.ctx)
+        self._shown = self._slot
+
+    @property
+    def has_frame(self) -> bool:
+        """Whether `present` has a finished frame to show."""
+        return self._shown is not None
+
+    @_current
+    def present(self, framebuffer=None) -> None:
+        """Show the last frame `finish_ahead` finished in ``framebuffer`` (default: the one
+        bound now), stretched as in `draw`; waits for its rasterising."""
+        if self._shown is None:
+            raise RuntimeError("present: no finished frame (draw_ahead, then finish_ahead)")
+        target = self.ctx.detect_framebuffer() if framebuffer is None else framebuffer
+        self._present(target, self._shown)
+
+    def _present(self, target, slot: int) -> None:
         import moderngl
 
-        target = self.ctx.detect_framebuffer() if framebuffer is None else framebuffer
-        self._frame(False, vertices, mesh, t, waves, bodies, camera, ripples)
+        s = self._slots[slot]
         target.use()
         self.ctx.viewport = (0, 0, self.width, self.height)
         if tuple(target.size) == (self.width, self.height):
             # a blit is a copy on llvmpipe; the full-screen shader pass cost ~5 ms of CPU
-            self.ctx.copy_framebuffer(target, self._present_fbo)
+            self.ctx.copy_framebuffer(target, s["present"])
             return
         # another size (dynamic resolution): a full-screen pass samples the frame with linear
         # filtering. (A scaled glBlitFramebuffer gives the same pixels but is no faster on
@@ -914,7 +1136,7 @@ class Renderer:
         # larger frames, in one interleaved run.)
         self.ctx.viewport = (0, 0, *target.size)  # all of the target, not our size
         self.ctx.disable(moderngl.DEPTH_TEST)
-        self._frame_color.use(0)
+        s["color"].use(0)
         self._comp_vao.render(moderngl.TRIANGLES, vertices=3)
 
     @_current
@@ -992,6 +1214,10 @@ class Renderer:
             objs += [*self._water_vaos.values(), *self._p_water.programs()]
             for vao, inst, vbo, ibo in self._body.values():
                 objs += [vao, inst, vbo, ibo]
+            for slot in self._slots:
+                objs += [slot["color"], slot["depth"], slot["final"], slot["present"]]
+                objs += list(slot["ripple"] or ())
+            objs = list({id(o): o for o in objs}.values())  # (the slot pointers: once each)
             for kind in kinds:  # vertex arrays and framebuffers before what they use
                 for o in objs:
                     if isinstance(o, kind):

@@ -9,6 +9,7 @@ says so in the index.
 
 from __future__ import annotations
 
+import collections
 import inspect
 import math
 import re
@@ -120,10 +121,11 @@ def _still(renderer, frames_fn, name, moment, history=1.5, step=0.1):
     times = sorted({t for t in times if t > 1e-6} | {moment})  # experiment times are > 0
     mesh, waves, frames = frames_fn(name, times)
     rip = Ripples(seed=0)
-    img = None
-    for verts, bodies, t in frames:  # the earlier frames only feed the ripples
-        img = renderer.render(verts, mesh, t, waves, bodies, ripples=rip)
-    return img
+    seq = (
+        dict(vertices=v, mesh=mesh, t=t, waves=waves, bodies=b, ripples=rip) for v, b, t in frames
+    )
+    # the earlier frames only feed the ripples: keep the last
+    return collections.deque(renderer.render_frames(seq), maxlen=1)[0]
 
 
 def render_experiments(
@@ -186,7 +188,10 @@ def render_experiments(
         times = [(k + 1) / fps for k in range(n)]
         mesh, waves, frames = frames_fn(name20, times)
         rip = Ripples(seed=0)
-        video = (r.render(v, mesh, t, waves, b, ripples=rip) for v, b, t in frames)
+        video = r.render_frames(
+            dict(vertices=v, mesh=mesh, t=t, waves=waves, bodies=b, ripples=rip)
+            for v, b, t in frames
+        )
         files["pool_spring20"] = save_mp4(out / "pool_spring20.mp4", video, fps=fps, total=n)
     seconds = time.perf_counter() - t0
     table_md = compare.ssim_table(ssim, labels)
