@@ -98,7 +98,7 @@ class Game:
         self._frame_times: collections.deque[float] = collections.deque(maxlen=120)
         # Per-frame seconds of the last few thousand frames (the benchmark reads them).
         self.timings: dict[str, collections.deque[float]] = {
-            k: collections.deque(maxlen=4000) for k in ("physics", "draw", "frame")
+            k: collections.deque(maxlen=4000) for k in ("physics", "draw", "swap", "frame")
         }
         self.steps_per_frame: collections.deque[int] = collections.deque(maxlen=4000)
         self.start_position = self.player_position()
