@@ -68,6 +68,7 @@ def summarise(d: dict) -> dict:
         frame_ms=med["frame"],
         physics_ms=med["physics"],
         draw_ms=med["draw"],
+        swap_ms=med.get("swap", float("nan")),
         steps=float(steps.mean()),
         bodies=d["bodies"]["active"],
         scale=d["render_scale"],
@@ -86,14 +87,15 @@ def main(seconds: float = SECONDS) -> None:
     print("\n### jaxwater play: frames per second under Xvfb (paper pool, physics + rendering)\n")
     print(
         "| window | --render-scale (at the end) | fps (median of 1 s windows) | min-max"
-        " | frame ms | physics ms | draw ms | steps/frame | bodies | vs 60 fps"
+        " | frame ms | physics ms | draw ms | swap ms | steps/frame | bodies | vs 60 fps"
         " | CPU ms / frame, all threads |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---:|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---:|")
     for size, scale, s in rows:
         print(
             f"| {size} | {scale} ({s['scale']:.2f}) | {s['fps']:.0f} | {s['fps_min']}-{s['fps_max']}"
             f" | {s['frame_ms']:.1f} | {s['physics_ms']:.2f} | {s['draw_ms']:.1f}"
+            f" | {s['swap_ms']:.1f}"
             f" | {s['steps']:.2f} | {s['bodies']} | {s['fps'] / 60:.2f}x | {s['cpu_ms']:.1f} |"
         )
     base = rows[1][2]["fps"]
@@ -103,9 +105,12 @@ def main(seconds: float = SECONDS) -> None:
             " 1280x720 at full resolution (same run)."
         )
     print(
-        "\nframe ms: one loop turn (physics + draw + HUD + swap and events); physics ms: the"
-        " compiled multi-step advance plus copying the state out; draw ms: the renderer's"
-        f" passes to the window (glFinish). Medians over the frames after"
+        "\nframe ms: one loop turn (physics + draw + swap and events); physics ms: the"
+        " compiled multi-step advance plus copying the state out; draw ms: issuing this"
+        " turn's frame up to its water pass, then the last turn's frame (stretched to the"
+        " window below scale 1) and the HUD into the window (the loop draws one frame ahead,"
+        " without glFinish); swap ms: the buffer swap, which waits for that frame's"
+        " rasterising and copies it to the X server. Medians over the frames after"
         f" {WARM:g} s of warm-up; fps counts whole 1 s windows. CPU ms / frame: the play"
         " process's CPU time over its loop (every thread; not Xvfb's) per frame, which moves"
         " less with the machine's load than the wall-clock figures."

@@ -265,6 +265,19 @@ def test_render_frames_gives_the_frames_of_render(renderer, camera, sort, monkey
     assert np.array_equal(_moving_pool_frames(renderer, camera, n=3)[-1], one[2])
 
 
+def test_render_frames_without_a_gl_library_to_flush_with(renderer, monkeypatch):
+    # where no libGL / libOpenGL loads, a sequence flushes by clearing a 1x1 framebuffer:
+    # the same frames
+    from jaxwater.render import _renderer
+
+    want = _moving_pool_frames(renderer, "top", n=4)
+    calls = []
+    monkeypatch.setattr(_renderer, "_gl_flush", lambda: calls.append(1))
+    got = list(renderer.render_frames(_moving_pool_args("top", n=4)))
+    assert len(calls) == 4 and hasattr(renderer.ctx, "_jaxwater_flush_fbo")
+    assert all(np.array_equal(a, b) for a, b in zip(want, got, strict=True))
+
+
 def test_render_frames_beside_another_renderer_and_closed_early(renderer):
     # the caller may draw with another renderer (its own context) between frames, and may
     # stop early: the renderer is usable again at once
