@@ -317,6 +317,52 @@ def test_render_frames_bad_input_and_calls_during_a_sequence(renderer):
 
 
 @pytest.mark.parametrize("camera", ["three_quarter", "top"])
+def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(renderer, camera, monkeypatch):
+    # Each frame puts the floor back under the opaque pass's colour copy and eye depth only
+    # inside the rectangle the last frame's bodies (in the same targets) could cover. With
+    # bodies that jump about, vanish, leave the screen and pass behind the camera, the frames
+    # must be those of a renderer that puts back every pixel every frame, bit for bit.
+    from jaxwater.render import _renderer
+
+    s = R.example_scene()
+    far = {"top": [0.0, 0.0, 60.0], "three_quarter": [0.0, 80.0, 0.0]}[camera]
+
+    def frames():
+        rng = np.random.default_rng(0)
+        for k in range(12):
+            b = {key: np.array(v) for key, v in s["bodies"].items()}
+            b["position"] = b["position"] + rng.uniform(-4, 4, (3, 3)) * [1.0, 0.2, 1.0]
+            b["active"] = np.array([k % 4 != 1, k != 6, k % 3 != 2])
+            if k == 8:
+                b["position"][0] = far  # off the screen (three_quarter: behind the camera)
+            yield dict(vertices=s["vertices"], mesh=s["mesh"], t=s["t"], bodies=b, camera=camera)
+
+    rects = []
+    spy = _renderer.Renderer._bodies_rect
+
+    def record(self, bodies):
+        rects.append(spy(self, bodies))
+        return rects[-1]
+
+    monkeypatch.setattr(_renderer.Renderer, "_bodies_rect", record)
+    one = [renderer.render(**f) for f in frames()]
+    seq = list(renderer.render_frames(frames()))
+    full = []
+    for f in frames():
+        for slot in renderer._slots:
+            slot["floor_key"] = None  # the floor counts as new: every pixel is put back
+        full.append(renderer.render(**f))
+    for a, b, c in zip(full, one, seq, strict=True):
+        assert np.array_equal(a, b) and np.array_equal(a, c)
+    area = [0 if r is None else r[2] * r[3] for r in rects[:12]]
+    print(
+        f"{camera}: restored rectangles (share of the frame) {np.round(np.divide(area, W * H), 2)}"
+    )
+    assert 0 < min(a for a in area if a) and max(area) <= W * H
+    assert sum(a < 0.5 * W * H for a in area) >= 6  # mostly a part of the frame
+
+
+@pytest.mark.parametrize("camera", ["three_quarter", "top"])
 def test_shader_variants_leave_the_pixels_unchanged(renderer, camera, monkeypatch):
     # Triangles are drawn with the foam / ripple terms left out where _cull shows they are
     # 0; the frame must be the one the full shader on every triangle gives, bit for bit.

@@ -2,11 +2,14 @@
 
 Rendering module: takes arrays (water vertices, body dicts), never solver objects. Passes:
   1. ripples: ring particles, top-down orthographic, into their own float texture;
-  2. opaque: the pool floor and the bodies, into a colour + depth texture pair (the floor
-     is drawn once per camera into its own pair and blitted under the bodies each frame);
-  3. water: the opaque colour and depth are copied (one blit) into textures, and the water
-     is drawn over the opaque picture, sampling those copies (depth fade, foam, refraction)
-     and the ripple layer. llvmpipe runs both sides of every shader branch, so the water
+  2. opaque: the pool floor and the bodies, into three colour targets and a depth buffer
+     at once: the frame, a copy of it and the eye depth. The floor is drawn once per camera
+     into its own set; each frame the frame's colour and depth are blitted from it, and the
+     copy and eye depth are put back only inside the rectangle the last frame's bodies could
+     cover (elsewhere they still hold the floor);
+  3. water: drawn over the frame, depth-tested against it, sampling the copy and the eye
+     depth (depth fade, foam, refraction) and the ripple layer; nothing is copied and
+     nothing waits between the two passes. llvmpipe runs both sides of every shader branch, so the water
      shader is compiled in #define variants and each triangle is drawn with the cheapest
      one that gives its pixels exactly (no foam term far from every opaque surface, no
      ripple read away from the rings: `_cull`).
@@ -34,7 +37,7 @@ import numpy as np
 
 from ._bodies import BOX, CAPSULE, SPHERE, check_bodies
 from ._camera import Camera
-from ._cull import FOAM, RIPPLES, water_classes
+from ._cull import FOAM, RIPPLES, body_radii, water_classes
 from ._geometry import Floor, box_mesh, capsule_mesh, floor_mesh, noise_texture, sphere_mesh
 
 __all__ = ["MAX_SIZE", "OpenGLUnavailableError", "Renderer", "Style", "create_context"]
@@ -229,6 +232,8 @@ class _Variants:
 # triangles (`Renderer._variant_ranges`); measured on llvmpipe: at 640x360 the full variant
 # everywhere is 0.6 ms faster per frame, at 1280x720 the sort saves 2.5 ms.
 _CULL_MIN_PIXELS = 640 * 360
+# the corners of the cube [-1, 1]^3 (bodies' bounding boxes, see Renderer._bodies_rect)
+_CUBE = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
 _NO_WAVES: dict = {}  # the wave arrays of waves=None (one object: the uniforms are kept for it)
 
 
@@ -242,6 +247,11 @@ def _check_size(name: str, v) -> int:
 
 def _mat(m: np.ndarray) -> bytes:
     return np.ascontiguousarray(m.T, dtype=np.float32).tobytes()  # OpenGL is column-major
+
+
+def _eye_texture(ctx, size):
+    """A one-channel float32 colour texture: the opaque pass's eye depth."""
+    return ctx.texture(size, 1, dtype="f4")
 
 
 @functools.cache
@@ -365,12 +375,13 @@ class Renderer:
         ctx = self.ctx
         self._p_floor = self._program("floor.vert.glsl", "floor.frag.glsl")
         self._p_body = self._program("body.vert.glsl", "body.frag.glsl")
-        # the water shader's variants (ORTHO, FOAM, RIPPLES), compiled on first use
+        # the water shader's variants (FOAM, RIPPLES), compiled on first use
         self._p_water = _Variants(
             lambda d: self._program("water.vert.glsl", "water.frag.glsl", defines=d)
         )
         self._p_capture = self._program("water.vert.glsl", varyings=["v_world"])
         self._p_comp = self._program("composite.vert.glsl", "composite.frag.glsl")
+        self._p_restore = self._program("composite.vert.glsl", "restore.frag.glsl")
         self._p_ripple = self._program("ripple.vert.glsl", "ripple.frag.glsl")
 
         # 8-bit noise: llvmpipe filters unorm8 textures much faster than float ones
@@ -419,6 +430,7 @@ class Renderer:
             self._body[kind] = [vao, inst, vbo, ibo]
 
         self._comp_vao = ctx.vertex_array(self._p_comp, [])
+        self._restore_vao = ctx.vertex_array(self._p_restore, [])
         quad = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.float32)
         self._quad = ctx.buffer(quad.tobytes())
         self._ripple_inst = ctx.buffer(reserve=5 * 4 * 64, dynamic=True)
@@ -438,37 +450,34 @@ class Renderer:
         )
 
         size = (self.width, self.height)
-        self._scene_color = ctx.texture(size, 4)
-        self._scene_depth = ctx.depth_texture(size)
-        self._scene_depth.compare_func = ""
-        for tex in (self._scene_color, self._scene_depth):
-            tex.repeat_x = tex.repeat_y = False
-        import moderngl
-
-        # nearest: the refraction offset needs no filtering, and llvmpipe samples it faster
-        self._scene_depth.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        self._scene_color.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        self._copy_fbo = ctx.framebuffer([self._scene_color], self._scene_depth)
-        # the frame's colour + depth and the ripple layer, per slot: `render` uses slot 0,
-        # `render_frames` alternates two, so that one frame is drawn while the other is
-        # rasterised (see _use_slot)
+        # the frame's targets, per slot (see _use_slot): `render` uses slot 0, `render_frames`
+        # and `draw_ahead` alternate two, so that one frame is drawn while the other is
+        # rasterised
         self._slots: list[dict] = []
         self._ripple_tex = self._ripple_fbo = None
         self._mesh_key = None
         self._use_slot(0)
-        # the floor never moves: drawn once per camera into its own colour + depth pair and
-        # blitted under the bodies each frame (a full-screen pass saved per frame)
-        self._floor_color = ctx.texture(size, 4)
+        # the floor never moves: drawn once per camera into its own targets (the opaque
+        # pass's three, see _use_slot) and blitted under the bodies each frame (a full-screen
+        # pass saved per frame)
+        floor_color, floor_eye = ctx.texture(size, 4), _eye_texture(ctx, size)
+        self._floor_targets = (floor_color, ctx.texture(size, 4), floor_eye)
         self._floor_depth = ctx.depth_texture(size)
-        self._floor_fbo = ctx.framebuffer([self._floor_color], self._floor_depth)
+        self._floor_fbo = ctx.framebuffer(list(self._floor_targets), self._floor_depth)
+        # what a frame copies from it: the frame's colour and depth, all of them (the water
+        # redraws most of it); the colour copy and eye depth only where they last changed
+        self._floor_frame_fbo = ctx.framebuffer([floor_color], self._floor_depth)
+        self._floor_scene_fbo = ctx.framebuffer([floor_color, floor_eye])
         self._floor_key = None
+        self._vp = None  # the frame's view-projection (numpy, as drawn)
 
         # texture units, fixed for the life of the renderer
         for prog, unit in (
-            (self._p_water, {"scene_color": 0, "scene_depth": 1, "foam_noise": 2, "ripple_tex": 3}),
+            (self._p_water, {"scene_color": 0, "scene_eye": 1, "foam_noise": 2, "ripple_tex": 3}),
             (self._p_water, {"positions": 4, "normal_noise": 5}),
             (self._p_capture, {"positions": 4}),
             (self._p_comp, {"frame": 0}),
+            (self._p_restore, {"floor_color": 6, "floor_eye": 7}),
         ):
             for name, u in unit.items():
                 self._set_uniform(prog, name, u)
@@ -476,17 +485,41 @@ class Renderer:
         self._mesh_key = None
 
     def _use_slot(self, i: int) -> None:
-        """Point the per-frame targets (_frame_color, _frame_depth, _final_fbo, _present_fbo,
-        and the ripple layer once a mesh is set) at slot i, making it on first use."""
+        """Point the per-frame targets (_frame_color, _frame_depth, _scene_color, _scene_eye,
+        _opaque_fbo, _final_fbo, _present_fbo, and the ripple layer once a mesh is set) at
+        slot i, making it on first use."""
+        import moderngl
+
         ctx = self.ctx
         while len(self._slots) <= i:
             size = (self.width, self.height)
             color, depth = ctx.texture(size, 4), ctx.depth_texture(size)
+            # The opaque pass draws into three targets at once (multiple render targets): the
+            # frame, which the water is then drawn over; a copy the water samples for its
+            # refraction (a texture cannot be sampled where it is drawn); and the eye depth
+            # the water measures its thickness against (the depth buffer goes on taking the
+            # water's own depth, so crests hide the water behind them). So nothing is copied,
+            # and nothing waits for the rasteriser, between the opaque and water passes.
+            scene, eye = ctx.texture(size, 4), _eye_texture(ctx, size)
+            for tex in (scene, eye):
+                tex.repeat_x = tex.repeat_y = False
+                # nearest: the refraction offset needs no filtering, and llvmpipe samples
+                # it faster
+                tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
             self._slots.append(
                 dict(
                     color=color,
                     depth=depth,
+                    scene=scene,
+                    eye=eye,
+                    opaque=ctx.framebuffer([color, scene, eye], depth),
                     final=ctx.framebuffer([color], depth),
+                    scene_fbo=ctx.framebuffer([scene, eye]),
+                    # the floor these targets were last filled from, and the pixel rectangle
+                    # (x, y, w, h) where bodies have been drawn into the copy and eye depth
+                    # since (None: nowhere)
+                    floor_key=None,
+                    dirty=None,
                     # colour only: `draw` blits this to the caller's framebuffer (a blit
                     # with depth needs matching depth formats, which a window's need not have)
                     present=ctx.framebuffer([color]),
@@ -498,7 +531,9 @@ class Renderer:
             slot["ripple"] = self._ripple_target()
         self._slot = i
         self._frame_color, self._frame_depth = slot["color"], slot["depth"]
-        self._final_fbo, self._present_fbo = slot["final"], slot["present"]
+        self._scene_color, self._scene_eye = slot["scene"], slot["eye"]
+        self._opaque_fbo, self._final_fbo = slot["opaque"], slot["final"]
+        self._present_fbo = slot["present"]
         if slot["ripple"] is not None:
             self._ripple_tex, self._ripple_fbo = slot["ripple"]
 
@@ -753,19 +788,16 @@ class Renderer:
         proj = cam.projection_matrix(self.width / self.height)
         if flip:  # rows come back top first from `read`, so no copy to flip the image
             proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ proj
-        vp = _mat(proj @ view)
+        self._vp = proj @ view
+        vp = _mat(self._vp)
         self._view_proj = vp
         for prog in (self._p_floor, self._p_body, self._p_water):
             prog["view_proj"].write(vp)
-        self._p_water["view"].write(_mat(view))
+            prog["view"].write(_mat(view))
         for prog in (self._p_body, self._p_water):
             prog["eye"].value = cam.eye
             prog["view_forward"].value = tuple(cam.forward)
             prog["ortho"].value = int(cam.ortho)
-        n, f = float(cam.near), float(cam.far)
-        # the depth buffer's d in [0, 1] to eye depth (see eye_depth in water.frag.glsl)
-        to_eye = (n, f - n) if cam.ortho else (n * f / (f - n), f / (f - n))
-        self._p_water["depth_to_eye"].value = to_eye
         self._p_water["viewport"].value = (float(self.width), float(self.height))
         self._p_water["screen_flip"].value = -1.0 if flip else 1.0
         self._camera_key = (cam, flip)
@@ -783,13 +815,28 @@ class Renderer:
             ctx.depth_func = "<"
             self._floor_vao.render(moderngl.TRIANGLES)
             self._floor_key = key
-        ctx.copy_framebuffer(self._final_fbo, self._floor_fbo)  # colour and depth
-        self._final_fbo.use()
+        slot = self._slots[self._slot]
+        ctx.copy_framebuffer(self._final_fbo, self._floor_frame_fbo)  # colour and depth
+        if slot["floor_key"] != key:  # a new floor (or slot): all of the copy and eye depth
+            ctx.copy_framebuffer(slot["scene_fbo"], self._floor_scene_fbo)
+            slot["floor_key"] = key
+        elif slot["dirty"] is not None:  # only where the last frame's bodies were
+            slot["scene_fbo"].use()
+            ctx.viewport = (0, 0, self.width, self.height)
+            ctx.disable(moderngl.DEPTH_TEST)
+            ctx.scissor = slot["dirty"]
+            self._floor_targets[0].use(6)
+            self._floor_targets[2].use(7)
+            self._restore_vao.render(moderngl.TRIANGLES, vertices=3)
+            ctx.scissor = None
+        slot["dirty"] = None
+        self._opaque_fbo.use()
         ctx.viewport = (0, 0, self.width, self.height)
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "<"
         if bodies is None:
             return
+        slot["dirty"] = self._bodies_rect(bodies)
         # the body meshes are closed and wound counter-clockwise seen from outside; a frame
         # rendered upside down (for a top-row-first readback) mirrors the winding
         if self._cull_bodies:  # (off only in the test that checks it changes no pixel)
@@ -812,6 +859,29 @@ class Renderer:
             inst.write(data.tobytes())
             vao.render(moderngl.TRIANGLES, instances=k)
         ctx.disable(moderngl.CULL_FACE)
+
+    def _bodies_rect(self, bodies):
+        """The framebuffer rectangle (x, y, w, h) that holds every pixel the active bodies
+        can cover in this frame (their bounding boxes' corners projected, plus a margin), the
+        whole frame when a corner is not in front of the camera, or None without bodies."""
+        sel = np.asarray(bodies["active"], bool)
+        if not sel.any():
+            return None
+        c = np.asarray(bodies["position"], np.float64)[sel]
+        r = body_radii({k: np.asarray(bodies[k])[sel] for k in ("kind", "size")})
+        corners = c[:, None, :] + r[:, None, None] * _CUBE[None]  # (N, 8, 3)
+        clip = corners.reshape(-1, 3) @ self._vp[:3, :3].T + self._vp[:3, 3]
+        w = corners.reshape(-1, 3) @ self._vp[3, :3] + self._vp[3, 3]
+        if not (w > 1e-6).all():
+            return (0, 0, self.width, self.height)
+        ndc = clip[:, :2] / w[:, None]
+        lo = np.floor((ndc.min(0) + 1) * 0.5 * (self.width, self.height)) - 2
+        hi = np.ceil((ndc.max(0) + 1) * 0.5 * (self.width, self.height)) + 2
+        x0, y0 = (int(max(v, 0)) for v in lo)
+        x1, y1 = int(min(hi[0], self.width)), int(min(hi[1], self.height))
+        if x1 <= x0 or y1 <= y0:
+            return None  # all of it off screen: nothing drawn
+        return (x0, y0, x1 - x0, y1 - y0)
 
     def _water_heights(self, v, waves, t) -> np.ndarray:
         """(V, 3) float64 water positions as the vertex shader draws them (waves added)."""
@@ -875,28 +945,28 @@ class Renderer:
                 first += 3 * int(counts[c])
         return out, np.ascontiguousarray(self._tris[order])
 
-    def _water_vao(self, ortho: bool, foam: bool, ripples: bool):
-        key = (ortho, foam, ripples)
+    def _water_vao(self, foam: bool, ripples: bool):
+        key = (foam, ripples)
         if key not in self._water_vaos:
-            prog = self._p_water.get(ORTHO=ortho, FOAM=foam, RIPPLES=ripples)
+            prog = self._p_water.get(FOAM=foam, RIPPLES=ripples)
             self._water_vaos[key] = self.ctx.vertex_array(
                 prog, [], index_buffer=self._water_ibo, index_element_size=4
             )
         return self._water_vaos[key]
 
-    def _water_pass(self, v, cam, ranges, indices) -> None:
+    def _water_pass(self, v, ranges, indices) -> None:
         import moderngl
 
         ctx = self.ctx
         if indices is not None:
             self._water_ibo.write(indices.tobytes())
             self._water_sorted = indices is not self._tris  # (mesh order: the same array)
-        # the water samples the opaque colour/depth while depth-testing against them: copy
-        ctx.copy_framebuffer(self._copy_fbo, self._final_fbo)
+        # the water samples the opaque pass's colour copy and eye depth (drawn beside the
+        # frame, see _use_slot) and depth-tests against, and writes, the frame's depth
         self._final_fbo.use()
         ctx.viewport = (0, 0, self.width, self.height)
         self._scene_color.use(0)
-        self._scene_depth.use(1)
+        self._scene_eye.use(1)
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "<"
         self._noise.use(2)
@@ -906,7 +976,7 @@ class Renderer:
         self._positions.use(4)
         self._normal_noise.use(5)
         for foam, ripples, first, count in ranges:
-            vao = self._water_vao(cam.ortho, foam, ripples)
+            vao = self._water_vao(foam, ripples)
             vao.render(moderngl.TRIANGLES, vertices=count, first=first)
 
     def _front(self, flip, vertices, mesh, t, waves, bodies, camera, ripples):
@@ -931,7 +1001,7 @@ class Renderer:
         if mark:
             mark("ripples")
         ranges, indices = self._variant_ranges(v, waves, t, b, cam, parts)
-        return v, cam, ranges, indices
+        return v, ranges, indices
 
     def _back(self, front) -> None:
         """The water pass of a frame `_front` prepared (in the same slot)."""
@@ -1215,7 +1285,7 @@ class Renderer:
             for vao, inst, vbo, ibo in self._body.values():
                 objs += [vao, inst, vbo, ibo]
             for slot in self._slots:
-                objs += [slot["color"], slot["depth"], slot["final"], slot["present"]]
+                objs += [v for k, v in slot.items() if k not in ("ripple", "floor_key", "dirty")]
                 objs += list(slot["ripple"] or ())
             objs = list({id(o): o for o in objs}.values())  # (the slot pointers: once each)
             for kind in kinds:  # vertex arrays and framebuffers before what they use

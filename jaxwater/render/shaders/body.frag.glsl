@@ -4,15 +4,21 @@
 in vec3 v_normal;
 in vec3 v_color;
 in vec3 v_world;
+in float v_eye_depth;
 uniform vec3 eye;
 uniform vec3 view_forward;
 uniform int ortho;
-out vec4 frag;
+// the opaque pass's three targets: the frame, the copy the water refracts, and the eye depth
+// the water's thickness is measured against (so no copy is made between the two passes)
+layout(location = 0) out vec4 frag;
+layout(location = 1) out vec4 frag_copy;
+layout(location = 2) out float frag_eye;
 void main() {
     vec3 n = normalize(v_normal);
     vec3 v = ortho == 1 ? -view_forward : normalize(eye - v_world);
     vec3 h = normalize(sun_dir + v);
     float spec = pow(max(dot(n, h), 0.0), 40.0) * 0.25;
     float rim = pow(1.0 - max(dot(n, v), 0.0), 3.0) * 0.15;
-    frag = vec4(shade_lambert(v_color, n) + spec + rim, 1.0);
+    frag_eye = v_eye_depth;
+    frag = frag_copy = vec4(shade_lambert(v_color, n) + spec + rim, 1.0);
 }

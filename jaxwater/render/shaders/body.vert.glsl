@@ -11,6 +11,8 @@ in vec3 i_size;
 in vec3 i_color;
 in float i_kind;     // 0 sphere, 1 capsule, 2 box
 uniform mat4 view_proj;
+uniform mat4 view;
+out float v_eye_depth;
 out vec3 v_normal;
 out vec3 v_color;
 out vec3 v_world;
@@ -34,5 +36,6 @@ void main() {
     v_world = i_position + qrot(q, local);
     v_normal = normalize(qrot(q, n));
     v_color = i_color;
+    v_eye_depth = -(view * vec4(v_world, 1.0)).z;
     gl_Position = view_proj * vec4(v_world, 1.0);
 }

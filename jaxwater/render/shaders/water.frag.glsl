@@ -8,16 +8,14 @@
 // The slowly varying terms come from the vertex stage.
 // Compiled in variants by #define (the loader puts them after #version): llvmpipe runs both
 // sides of every branch, uniform or not, so only a compile-time switch saves work.
-//   ORTHO:   the top camera's linear depth;
 //   FOAM:    the foam lines (the renderer leaves them out for triangles deep enough and far
 //            enough from every opaque surface that the step is 0 there);
 //   RIPPLES: the ripple layer (left out for triangles away from every live ring).
 uniform sampler2D scene_color;
-uniform sampler2D scene_depth;
+uniform sampler2D scene_eye;     // r: the opaque pass's eye depth (float)
 uniform sampler2D foam_noise;   // r: gradient noise in [0, 1]
 uniform sampler2D ripple_tex;
 uniform vec2 viewport;
-uniform vec2 depth_to_eye;  // (a, b): eye depth = a + b d (ORTHO), a / (b - d) (perspective)
 
 uniform vec3 shallow_color;
 uniform vec3 deep_color;
@@ -36,18 +34,9 @@ in vec2 v_foam_uv;
 in vec2 v_ripple_uv;
 out vec4 frag;
 
-float eye_depth(float d) {
-#if ORTHO
-    return depth_to_eye.x + d * depth_to_eye.y;
-#else
-    // 2 n f / (f + n - (2 d - 1)(f - n)), with the constants folded on the CPU
-    return depth_to_eye.x / (depth_to_eye.y - d);
-#endif
-}
-
 void main() {
     vec2 uv = gl_FragCoord.xy / viewport;
-    float thickness = eye_depth(texture(scene_depth, uv).r) - v_eye_depth;
+    float thickness = texture(scene_eye, uv).r - v_eye_depth;
     float fade = clamp(thickness / depth_distance, 0.0, 1.0);
     vec3 water = mix(shallow_color, deep_color, fade);
 
