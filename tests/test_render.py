@@ -338,13 +338,13 @@ def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(renderer, ca
             yield dict(vertices=s["vertices"], mesh=s["mesh"], t=s["t"], bodies=b, camera=camera)
 
     rects = []
-    spy = _renderer.Renderer._bodies_rect
+    spy = _renderer.Renderer._bodies_rects
 
     def record(self, bodies):
         rects.append(spy(self, bodies))
         return rects[-1]
 
-    monkeypatch.setattr(_renderer.Renderer, "_bodies_rect", record)
+    monkeypatch.setattr(_renderer.Renderer, "_bodies_rects", record)
     one = [renderer.render(**f) for f in frames()]
     seq = list(renderer.render_frames(frames()))
     full = []
@@ -354,11 +354,12 @@ def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(renderer, ca
         full.append(renderer.render(**f))
     for a, b, c in zip(full, one, seq, strict=True):
         assert np.array_equal(a, b) and np.array_equal(a, c)
-    area = [0 if r is None else r[2] * r[3] for r in rects[:12]]
+    area = [0 if r is None else sum(w * h for _, _, w, h in r) for r in rects[:12]]
     print(
         f"{camera}: restored rectangles (share of the frame) {np.round(np.divide(area, W * H), 2)}"
     )
     assert 0 < min(a for a in area if a) and max(area) <= W * H
+    assert (W * H in area) == (camera == "three_quarter")  # behind the camera: all of it
     assert sum(a < 0.5 * W * H for a in area) >= 6  # mostly a part of the frame
 
 

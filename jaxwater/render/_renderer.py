@@ -5,7 +5,7 @@ Rendering module: takes arrays (water vertices, body dicts), never solver object
   2. opaque: the pool floor and the bodies, into three colour targets and a depth buffer
      at once: the frame, a copy of it and the eye depth. The floor is drawn once per camera
      into its own set; each frame the frame's colour and depth are blitted from it, and the
-     copy and eye depth are put back only inside the rectangle the last frame's bodies could
+     copy and eye depth are put back only inside the rectangles the last frame's bodies could
      cover (elsewhere they still hold the floor);
   3. water: drawn over the frame, depth-tested against it, sampling the copy and the eye
      depth (depth fade, foam, refraction) and the ripple layer; nothing is copied and
@@ -35,9 +35,9 @@ from importlib import resources
 
 import numpy as np
 
-from ._bodies import BOX, CAPSULE, SPHERE, check_bodies
+from ._bodies import BOX, CAPSULE, SPHERE, check_bodies, rotation_matrices
 from ._camera import Camera
-from ._cull import FOAM, RIPPLES, body_radii, water_classes
+from ._cull import FOAM, RIPPLES, water_classes
 from ._geometry import Floor, box_mesh, capsule_mesh, floor_mesh, noise_texture, sphere_mesh
 
 __all__ = ["MAX_SIZE", "OpenGLUnavailableError", "Renderer", "Style", "create_context"]
@@ -232,7 +232,7 @@ class _Variants:
 # triangles (`Renderer._variant_ranges`); measured on llvmpipe: at 640x360 the full variant
 # everywhere is 0.6 ms faster per frame, at 1280x720 the sort saves 2.5 ms.
 _CULL_MIN_PIXELS = 640 * 360
-# the corners of the cube [-1, 1]^3 (bodies' bounding boxes, see Renderer._bodies_rect)
+# the corners of the cube [-1, 1]^3 (bodies' bounding boxes, see Renderer._bodies_rects)
 _CUBE = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
 _NO_WAVES: dict = {}  # the wave arrays of waves=None (one object: the uniforms are kept for it)
 
@@ -515,8 +515,8 @@ class Renderer:
                     opaque=ctx.framebuffer([color, scene, eye], depth),
                     final=ctx.framebuffer([color], depth),
                     scene_fbo=ctx.framebuffer([scene, eye]),
-                    # the floor these targets were last filled from, and the pixel rectangle
-                    # (x, y, w, h) where bodies have been drawn into the copy and eye depth
+                    # the floor these targets were last filled from, and the pixel rectangles
+                    # [(x, y, w, h)] where bodies have been drawn into the copy and eye depth
                     # since (None: nowhere)
                     floor_key=None,
                     dirty=None,
@@ -824,10 +824,11 @@ class Renderer:
             slot["scene_fbo"].use()
             ctx.viewport = (0, 0, self.width, self.height)
             ctx.disable(moderngl.DEPTH_TEST)
-            ctx.scissor = slot["dirty"]
             self._floor_targets[0].use(6)
             self._floor_targets[2].use(7)
-            self._restore_vao.render(moderngl.TRIANGLES, vertices=3)
+            for rect in slot["dirty"]:
+                ctx.scissor = rect
+                self._restore_vao.render(moderngl.TRIANGLES, vertices=3)
             ctx.scissor = None
         slot["dirty"] = None
         self._opaque_fbo.use()
@@ -836,7 +837,7 @@ class Renderer:
         ctx.depth_func = "<"
         if bodies is None:
             return
-        slot["dirty"] = self._bodies_rect(bodies)
+        slot["dirty"] = self._bodies_rects(bodies)
         # the body meshes are closed and wound counter-clockwise seen from outside; a frame
         # rendered upside down (for a top-row-first readback) mirrors the winding
         if self._cull_bodies:  # (off only in the test that checks it changes no pixel)
@@ -860,28 +861,36 @@ class Renderer:
             vao.render(moderngl.TRIANGLES, instances=k)
         ctx.disable(moderngl.CULL_FACE)
 
-    def _bodies_rect(self, bodies):
-        """The framebuffer rectangle (x, y, w, h) that holds every pixel the active bodies
-        can cover in this frame (their bounding boxes' corners projected, plus a margin), the
-        whole frame when a corner is not in front of the camera, or None without bodies."""
+    def _bodies_rects(self, bodies):
+        """Framebuffer rectangles (x, y, w, h), one per active body on screen, that hold
+        every pixel the body can cover in this frame (the corners of its oriented bounding
+        box projected, plus a margin); the whole frame when a corner is not in front of the
+        camera; or None when no body is drawn."""
         sel = np.asarray(bodies["active"], bool)
         if not sel.any():
             return None
         c = np.asarray(bodies["position"], np.float64)[sel]
-        r = body_radii({k: np.asarray(bodies[k])[sel] for k in ("kind", "size")})
-        corners = c[:, None, :] + r[:, None, None] * _CUBE[None]  # (N, 8, 3)
-        clip = corners.reshape(-1, 3) @ self._vp[:3, :3].T + self._vp[:3, 3]
-        w = corners.reshape(-1, 3) @ self._vp[3, :3] + self._vp[3, 3]
+        size = np.abs(np.asarray(bodies["size"], np.float64)[sel])
+        kind = np.asarray(bodies["kind"])[sel]
+        # half extents along the body's own axes: sphere r; capsule r + half-length along x
+        r = size[:, 0]
+        half = np.where(
+            (kind == BOX)[:, None],
+            size,
+            np.stack([r + np.where(kind == CAPSULE, size[:, 1], 0.0), r, r], -1),
+        )
+        rot = rotation_matrices(np.asarray(bodies["quaternion"], np.float64)[sel])
+        q = np.einsum("nij,nkj->nki", rot, _CUBE[None] * half[:, None])  # (N, 8, 3)
+        corners = (c[:, None, :] + q).reshape(-1, 3)  # the oriented boxes' corners
+        w = corners @ self._vp[3, :3] + self._vp[3, 3]
         if not (w > 1e-6).all():
-            return (0, 0, self.width, self.height)
-        ndc = clip[:, :2] / w[:, None]
-        lo = np.floor((ndc.min(0) + 1) * 0.5 * (self.width, self.height)) - 2
-        hi = np.ceil((ndc.max(0) + 1) * 0.5 * (self.width, self.height)) + 2
-        x0, y0 = (int(max(v, 0)) for v in lo)
-        x1, y1 = int(min(hi[0], self.width)), int(min(hi[1], self.height))
-        if x1 <= x0 or y1 <= y0:
-            return None  # all of it off screen: nothing drawn
-        return (x0, y0, x1 - x0, y1 - y0)
+            return [(0, 0, self.width, self.height)]
+        ndc = ((corners @ self._vp[:2, :3].T + self._vp[:2, 3]) / w[:, None]).reshape(-1, 8, 2)
+        size = np.array([self.width, self.height])
+        lo = np.maximum(np.floor((ndc.min(1) + 1) * 0.5 * size) - 2, 0).astype(int)
+        hi = np.minimum(np.ceil((ndc.max(1) + 1) * 0.5 * size) + 2, size).astype(int)
+        rects = [(*a, *(b - a)) for a, b in zip(lo, hi, strict=True) if (b > a).all()]
+        return rects or None  # (all of them off screen: nothing drawn)
 
     def _water_heights(self, v, waves, t) -> np.ndarray:
         """(V, 3) float64 water positions as the vertex shader draws them (waves added)."""
