@@ -9,10 +9,10 @@ Rendering module: takes arrays (water vertices, body dicts), never solver object
      cover (elsewhere they still hold the floor);
   3. water: drawn over the frame, depth-tested against it, sampling the copy and the eye
      depth (depth fade, foam, refraction) and the ripple layer; nothing is copied and
-     nothing waits between the two passes. llvmpipe runs both sides of every shader branch, so the water
-     shader is compiled in #define variants and each triangle is drawn with the cheapest
-     one that gives its pixels exactly (no foam term far from every opaque surface, no
-     ripple read away from the rings: `_cull`).
+     nothing waits between the two passes. llvmpipe runs both sides of every shader
+     branch, so the water shader is compiled in #define variants and each triangle is drawn
+     with the cheapest one that gives its pixels exactly (no foam term far from every opaque
+     surface, no ripple read away from the rings: `_cull`).
 Per frame only the water vertices (one float texture), the body instances and the ripple
 instances are written, and `render` reads the frame back once. llvmpipe (Mesa's CPU
 rasteriser) sets up triangles on one thread, so the static geometry is kept low-poly.
@@ -458,8 +458,8 @@ class Renderer:
         self._mesh_key = None
         self._use_slot(0)
         # the floor never moves: drawn once per camera into its own targets (the opaque
-        # pass's three, see _use_slot) and blitted under the bodies each frame (a full-screen
-        # pass saved per frame)
+        # pass's three, see _use_slot), from which each frame starts (see _opaque_pass;
+        # a full-screen pass saved per frame)
         floor_color, floor_eye = ctx.texture(size, 4), _eye_texture(ctx, size)
         self._floor_targets = (floor_color, ctx.texture(size, 4), floor_eye)
         self._floor_depth = ctx.depth_texture(size)
