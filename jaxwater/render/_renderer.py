@@ -1005,7 +1005,7 @@ class Renderer:
             mark("opaque (floor blit + bodies)")
         # the ripple pass binds another framebuffer, which sends the opaque pass to the
         # rasteriser's threads (llvmpipe); its CPU work and the water's triangle sort then run
-        # beside them, and the water pass's copy of the opaque scene waits for them
+        # beside them
         parts = self._ripple_pass(ripples, b, v, waves, t)
         if mark:
             mark("ripples")
