@@ -2,8 +2,8 @@
 
 Rows: the paper pool (31 x 41 vertices) with three bodies, all passes (ripples, opaque,
 water) at 1280 x 720 with the readback, one `render` call a frame and as a sequence
-(`render_frames`, which overlaps a frame's drawing with the last one's rasterising), in
-alternating blocks; the same at 640 x 360; a 256 x 256 vertex mesh with
+(`render_frames`: every other frame in its helper process, each frame's drawing overlapping
+another's rasterising), in alternating blocks; the same at 640 x 360; a 256 x 256 vertex mesh with
 the same bodies at 1280 x 720; and a pyvista off-screen screenshot of that 256^2 mesh at
 1280 x 720 (update the points, render, read back), all in the same run; then the paper pool's
 frame split into its passes. Medians over repeats; CPU ms per frame counts all threads
@@ -23,6 +23,19 @@ import numpy as np
 def _cpu() -> float:
     u = resource.getrusage(resource.RUSAGE_SELF)
     return u.ru_utime + u.ru_stime
+
+
+def _helper_cpu(renderer) -> float:
+    """CPU seconds of a renderer's render_frames helper process so far (0 without one)."""
+    h = getattr(renderer, "_helper", None)
+    if h is None:
+        return 0.0
+    try:
+        with open(f"/proc/{h._proc.pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _time_frames(fn, n_frames: int, repeats: int = 5):
@@ -67,10 +80,11 @@ def _renderer_case(width, height, scene, n_frames):
 
 
 def _sequence_vs_single(width, height, scene, n_frames=20, blocks=8):
-    """(render() a frame at a time, render_frames): median wall, CPU and main-thread seconds
-    per frame, in alternating blocks of ``n_frames`` on one renderer, so that both see the
-    same host. Each block of the sequence is one render_frames call (its first frame has
-    nothing to overlap with, as in real use)."""
+    """(render() a frame at a time, render_frames): median wall, CPU (both processes for
+    render_frames) and main-thread seconds per frame, in alternating blocks of ``n_frames`` on
+    one renderer, so that both see the same host. Each block of the sequence is one
+    render_frames call (its first frame has nothing to overlap with, as in real use); the
+    helper process starts in the warm-up."""
     from jaxwater import render as R
 
     r = R.Renderer(width, height)
@@ -102,12 +116,14 @@ def _sequence_vs_single(width, height, scene, n_frames=20, blocks=8):
         times = {single: [], sequence: []}
         for b in range(blocks):
             for fn in (single, sequence) if b % 2 == 0 else (sequence, single):
-                c0, m0, t0 = _cpu(), time.thread_time(), time.perf_counter()
+                c0, h0 = _cpu(), _helper_cpu(r)
+                m0, t0 = time.thread_time(), time.perf_counter()
                 fn(n_frames * b)
                 times[fn].append(
                     (
                         (time.perf_counter() - t0) / n_frames,
-                        (_cpu() - c0) / n_frames,
+                        # (the helper process's CPU time counts too)
+                        (_cpu() - c0 + _helper_cpu(r) - h0) / n_frames,
                         (time.thread_time() - m0) / n_frames,
                     )
                 )

@@ -243,18 +243,22 @@ def _moving_pool_args(camera, n=8):
         )
 
 
-@pytest.mark.parametrize("sort", [False, True])
+# (the variant sort at this size is forced by a patch the helper process does not see: the
+# helper's frames are checked with the sort at 1280x720 in the next test)
+@pytest.mark.parametrize(("sort", "processes"), [(False, 1), (True, 1), (False, 2)])
 @pytest.mark.parametrize("camera", ["three_quarter", "top"])
-def test_render_frames_gives_the_frames_of_render(renderer, camera, sort, monkeypatch):
+def test_render_frames_gives_the_frames_of_render(renderer, camera, sort, processes, monkeypatch):
     # A sequence overlaps each frame's drawing with the last one's rasterising, in two
-    # alternating sets of targets; every frame must be the one render() gives, bit for bit
-    # (with the variant sort too, whose index buffer the sequence writes between frames).
+    # alternating sets of targets (processes=1), or renders every other frame in a helper
+    # process, its ripples advanced here (2; automatic above 640x360); every frame must be the
+    # one render() gives, bit
+    # for bit (with the variant sort too, whose index buffer changes between frames).
     from jaxwater.render import _renderer
 
     if sort:
         monkeypatch.setattr(_renderer, "_CULL_MIN_PIXELS", 0)
     one = _moving_pool_frames(renderer, camera)
-    seq = list(renderer.render_frames(_moving_pool_args(camera)))
+    seq = list(renderer.render_frames(_moving_pool_args(camera), processes=processes))
     assert len(seq) == len(one) == 8
     for a, b in zip(one, seq, strict=True):
         assert b.shape == (H, W, 3) and b.dtype == np.uint8
@@ -265,6 +269,31 @@ def test_render_frames_gives_the_frames_of_render(renderer, camera, sort, monkey
     assert np.array_equal(_moving_pool_frames(renderer, camera, n=3)[-1], one[2])
 
 
+def test_render_frames_helper_process_at_full_size_and_its_lifetime():
+    # At 1280x720 (where the water's triangles are sorted into shader variants) the helper
+    # process's frames are render()'s too; it is kept between sequences, a borrowed context
+    # keeps to one process, a bad `processes` names the allowed values, and release() stops
+    # the helper.
+    with R.Renderer(1280, 720) as r:
+        want = [r.render(**a) for a in _moving_pool_args("three_quarter", n=4)]
+        got = list(r.render_frames(_moving_pool_args("three_quarter", n=4)))  # (2: automatic)
+        helper = r._helper
+        assert helper is not None and helper.alive
+        assert all(np.array_equal(a, b) for a, b in zip(want, got, strict=True))
+        again = list(r.render_frames(_moving_pool_args("three_quarter", n=3)))
+        assert r._helper is helper and all(np.array_equal(a, b) for a, b in zip(want, again))
+        borrowed = R.Renderer(1280, 720, ctx=r.ctx)
+        try:
+            mine = list(borrowed.render_frames(_moving_pool_args("three_quarter", n=2)))
+            assert borrowed._helper is None
+            assert all(np.array_equal(a, b) for a, b in zip(want, mine))
+        finally:
+            borrowed.release()
+        with pytest.raises(ValueError, match="processes must be 1, 2 or None"):
+            r.render_frames([], processes=3)
+    assert not helper.alive and r._helper is None
+
+
 def test_render_frames_without_a_gl_library_to_flush_with(renderer, monkeypatch):
     # where no libGL / libOpenGL loads, a sequence flushes by clearing a 1x1 framebuffer:
     # the same frames
@@ -273,7 +302,7 @@ def test_render_frames_without_a_gl_library_to_flush_with(renderer, monkeypatch)
     want = _moving_pool_frames(renderer, "top", n=4)
     calls = []
     monkeypatch.setattr(_renderer, "_gl_flush", lambda: calls.append(1))
-    got = list(renderer.render_frames(_moving_pool_args("top", n=4)))
+    got = list(renderer.render_frames(_moving_pool_args("top", n=4), processes=1))
     assert len(calls) == 4 and hasattr(renderer.ctx, "_jaxwater_flush_fbo")
     assert all(np.array_equal(a, b) for a, b in zip(want, got, strict=True))
 

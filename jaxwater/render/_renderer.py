@@ -19,7 +19,8 @@ rasteriser) sets up triangles on one thread, so the static geometry is kept low-
 `render_frames` pipelines a sequence: frame k + 1's inputs, opaque and ripple passes go into
 a second set of frame and ripple targets while frame k's water pass is still rasterising on
 llvmpipe's threads; frame k is read back only then, and frame k + 1's water pass is drawn and
-flushed before frame k goes to the caller.
+flushed before frame k goes to the caller. Above 640x360 every other frame goes to a helper
+process instead (`_parallel`), whose rasteriser works beside this one's.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import ctypes.util
 import dataclasses
 import functools
 import math
+import os
 import re
 from collections.abc import Iterable, Iterator
 from importlib import resources
@@ -47,6 +49,7 @@ _MAX_WAVES = 8
 _SYSTEM_PACKAGES = "libegl1 and libgl1-mesa-dri"
 AMBIENT_SKY = (0.36, 0.4, 0.46)
 AMBIENT_GROUND = (0.22, 0.2, 0.19)
+_END = object()  # the end of an iterator (next's default)
 # the keys a frame of `Renderer.render_frames` may have (render's arguments)
 _FRAME_KEYS = frozenset(("vertices", "mesh", "t", "waves", "bodies", "camera", "ripples"))
 
@@ -347,6 +350,7 @@ class Renderer:
         self.ctx = create_context() if ctx is None else ctx
         self._cull_bodies = True
         self._sequence = False  # True while a render_frames generator runs
+        self._helper = None  # render_frames' helper process (`_parallel.FrameHelper`)
         self._ahead = None  # draw_ahead's frame, until finish_ahead
         self._shown = None  # the slot of the last frame finish_ahead finished
         # None, or a callable given each pass's name as the pass is issued (for timing)
@@ -739,16 +743,20 @@ class Renderer:
         return h
 
     # ---- passes ---------------------------------------------------------------------------
-    def _ripple_pass(self, ripples, bodies, v, waves, t):
-        """Update and draw the ripple layer; returns the live particles, or None."""
-        if ripples is None:
-            return None
+    def _ripple_update(self, ripples, bodies, v, waves, t) -> dict:
+        """Advance the ripples to t with these (checked) bodies; returns their particles."""
         if bodies is not None and len(bodies["kind"]):
             surf = self._surface_under(v, waves, t, bodies["position"][:, [0, 2]])
             ripples.update(t, bodies, surface=surf)
         else:
             ripples.update(t, bodies)
-        parts = ripples.particles(t)
+        return ripples.particles(t)
+
+    def _ripple_pass(self, ripples, bodies, v, waves, t):
+        """Update and draw the ripple layer; returns the live particles, or None."""
+        if ripples is None:
+            return None
+        parts = self._ripple_update(ripples, bodies, v, waves, t)
         self._ripple_fbo.use()
         self._ripple_fbo.clear(0.0, 0.0, 0.0, 0.0)
         k = len(parts["radius"])
@@ -1062,7 +1070,9 @@ class Renderer:
             self._pass_mark("readback")
         return rgba[..., :3]
 
-    def render_frames(self, frames: Iterable[dict]) -> Iterator[np.ndarray]:
+    def render_frames(
+        self, frames: Iterable[dict], processes: int | None = None
+    ) -> Iterator[np.ndarray]:
         """Render a sequence of frames; yields each as `render` returns it, in order.
 
         ``frames`` yields dicts of `render`'s arguments (``vertices`` and any of ``mesh``,
@@ -1072,7 +1082,22 @@ class Renderer:
         llvmpipe rasterises on worker threads), and it is rasterised while the caller works on
         the frame before it (encoding a video, say). Don't call the renderer's other methods
         until the sequence is done (or the generator closed): they raise RuntimeError.
+
+        Args:
+            frames: the frames' arguments, one dict each.
+            processes: 2 renders every other frame in a helper process (its own renderer and
+                EGL context, started on first use and kept until `release`): llvmpipe
+                rasterises one process's contexts with one set of threads, and a second
+                process fills the cores that one leaves idle. 1 keeps to this process. None
+                (the default): 2 for a headless renderer larger than 640x360 on a machine
+                with two or more cores, else 1 (smaller frames cost a few ms each, and the
+                helper takes a few seconds to start).
         """
+        if processes is None:
+            big = self.width * self.height > _CULL_MIN_PIXELS
+            processes = 2 if big and self._own_ctx and (os.cpu_count() or 1) >= 2 else 1
+        if processes not in (1, 2):
+            raise ValueError(f"processes must be 1, 2 or None (automatic); got {processes!r}")
         if self.ctx is None:
             raise RuntimeError("this Renderer was released; create a new one")
         if self._sequence:
@@ -1080,13 +1105,16 @@ class Renderer:
         if self._ahead is not None:
             raise RuntimeError("render_frames: a draw_ahead frame is not finished (finish_ahead)")
         self._shown = None
-        return self._frames_iter(frames)
+        return self._frames_iter(frames, processes)
 
-    def _frames_iter(self, frames):
+    def _frames_iter(self, frames, processes: int = 1):
         if self._sequence:  # (two generators made before either started)
             raise RuntimeError("this Renderer is already rendering a sequence (render_frames)")
         self._sequence = True
         try:
+            if processes == 2:
+                yield from self._frames_two_processes(frames)
+                return
             pending = None  # the slot of the frame drawn but not read yet
             for k, f in enumerate(frames):
                 kw = self._frame_args(f, k)
@@ -1110,6 +1138,62 @@ class Renderer:
             self._sequence = False
             if self.ctx is not None:
                 self._use_slot(0)
+
+    def _frames_two_processes(self, frames):
+        """render_frames with the helper process (see `_parallel`): frames k + 1, k + 3, ...
+        are rendered there while this process renders k, k + 2, ...; the ripples advance
+        here, in order, and the helper gets each of its frames' particles."""
+        from ._parallel import FixedRipples, FrameHelper
+
+        if self._helper is None or not self._helper.alive:
+            self._helper = FrameHelper(
+                dict(
+                    width=self.width,
+                    height=self.height,
+                    floor=self.floor,
+                    style=self.style,
+                    ripple_resolution=self.ripple_resolution,
+                )
+            )
+        helper = self._helper
+
+        def prepared(f, k):
+            kw = self._frame_args(f, k)
+            if self._own_ctx:  # (the caller may have drawn with another context meanwhile)
+                self.ctx.__enter__()
+            # checked here, so a bad frame raises here whichever process renders it
+            v, t = self._inputs(kw["vertices"], kw["mesh"], kw["waves"], kw["t"])
+            b = check_bodies(kw["bodies"])
+            self._resolve_camera(kw["camera"])
+            kw.update(vertices=v, t=t, mesh=self._mesh)
+            if kw["ripples"] is not None:
+                kw["ripples"] = FixedRipples(
+                    self._ripple_update(kw["ripples"], b, v, kw["waves"], t)
+                )
+            return kw
+
+        it = iter(frames)
+        k = 0
+        try:
+            while True:
+                f = next(it, _END)
+                if f is _END:
+                    break
+                mine = prepared(f, k)
+                f = next(it, _END)
+                theirs = None if f is _END else prepared(f, k + 1)
+                if theirs is not None:
+                    helper.submit(theirs)
+                self._use_slot(0)
+                self._frame(True, **mine)
+                yield self._read(0)
+                if theirs is not None:
+                    yield helper.result()
+                k += 2
+        finally:
+            helper.drain()
+            if self.ctx is not None and self._own_ctx:
+                self.ctx.__enter__()
 
     @staticmethod
     def _frame_args(f, k: int) -> dict:
@@ -1274,7 +1358,11 @@ class Renderer:
         return self._ripple_rect
 
     def release(self) -> None:
-        """Free the GL objects (and the context, when this renderer created it)."""
+        """Free the GL objects (and the context, when this renderer created it), and stop
+        the render_frames helper process if one runs."""
+        if self._helper is not None:
+            self._helper.close()
+            self._helper = None
         if self.ctx is None:
             return
         if self._own_ctx:
