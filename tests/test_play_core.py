@@ -237,6 +237,19 @@ def test_dynamic_resolution_steps_down_when_slow_and_back_when_fast():
     assert not any(fixed.frame(1.0) for _ in range(10)) and fixed.scale == 0.5
 
 
+def test_dynamic_resolution_counts_the_slow_frames():
+    # a second of frames at 70 fps with one 45 ms frame in every 8: the median frame is
+    # 70 fps, but 55 frames a second come out; auto must step down
+    from jaxwater.play._view import ScaleController
+
+    c = ScaleController("auto", target_fps=60.0, period=1.0)
+    k = changed = 0
+    while c.decisions == 0:
+        changed += c.frame(0.045 if k % 8 == 7 else 1 / 70)
+        k += 1
+    assert 50 < k < 60 and changed == 1 and c.scale < 1.0
+
+
 @pytest.mark.parametrize("value", ["0.1", "2", "big"])
 def test_render_scale_bad_input(value):
     with pytest.raises(ValueError, match=r"--render-scale must be"):

@@ -1,12 +1,11 @@
 """Drawing the game with `jaxwater.render` at a render scale, with dynamic resolution.
 
-Part of `jaxwater.play`. At scale 1 the renderer draws straight into the window's framebuffer.
-Below 1 a renderer of (scale x window) pixels draws into its own frame texture, which is
-stretched over the window with bilinear filtering (the HUD is drawn on top at full
-resolution). With
-``scale="auto"`` the scale follows the frame time, as games do on slow GPUs: every second the
-median frame time is compared with the target frame rate and the scale moves down (or back
-up), so a software rasteriser still gets a fluid window.
+Part of `jaxwater.play`. The renderer draws into its own frame texture, which is copied into
+the window's framebuffer at scale 1; below 1 a renderer of (scale x window) pixels draws it,
+and it is stretched over the window with bilinear filtering (the HUD is drawn on top at full
+resolution). With ``scale="auto"`` the scale follows the frame time, as games do on slow GPUs: every second the
+frame rate (frames over seconds) is compared with the target and the scale moves down (or
+back up), so a software rasteriser still gets a fluid window.
 """
 
 from __future__ import annotations
@@ -15,7 +14,6 @@ import collections
 import math
 
 import moderngl
-import numpy as np
 
 __all__ = ["SCALES", "ScaleController", "View"]
 
@@ -28,7 +26,7 @@ class ScaleController:
 
     Args:
         scale: a fixed scale in (0, 1], or "auto".
-        target_fps: the frame rate auto holds. When a period's median frame rate is below
+        target_fps: the frame rate auto holds. When a period's frame rate is below
             the target it moves down to the step that rate asks for if all of a frame's time
             grew with its pixels (scale x sqrt(fps / target), rounded up to a step, at least
             one step): part of a frame's time does not shrink with the pixels, so that step
@@ -62,7 +60,10 @@ class ScaleController:
         self._elapsed += seconds
         if self._elapsed < self.period or len(self._times) < 5:
             return False
-        fps = 1.0 / max(float(np.median(self._times)), 1e-9)
+        # frames over seconds, as the readout and a count of frames per second show (a
+        # median frame time hides the slow frames: 68 fps by the median measured 58 frames
+        # a second under Xvfb)
+        fps = len(self._times) / max(float(sum(self._times)), 1e-9)
         self._elapsed = 0.0
         self._times.clear()
         self.decisions += 1
