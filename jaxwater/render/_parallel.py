@@ -156,7 +156,7 @@ class FrameHelper:
         self._path = path
         self._ready = False
         self._pending = False
-        self._mesh_key = None
+        self._mesh = None
         self._waves = None
         self._finalize = weakref.finalize(self, _stop, self._proc, self._conn, self._buf)
 
@@ -180,11 +180,11 @@ class FrameHelper:
         """Send one frame (render arguments with a `FixedRipples` or None for ripples)."""
         if self._pending:
             raise RuntimeError("FrameHelper.submit: the last frame was not collected")
-        mesh = kw["mesh"]
         msg = dict(kw, mesh=None, waves="same")
-        key = (tuple(mesh.shape), float(mesh.spacing), tuple(mesh.origin))
-        if key != self._mesh_key:
-            msg["mesh"], self._mesh_key = MeshSpec(mesh), key
+        # (the caller passes its renderer's mesh, which is a new object only for a new grid)
+        if kw["mesh"] is not self._mesh:
+            self._mesh = kw["mesh"]
+            msg["mesh"] = MeshSpec(kw["mesh"])
         if kw["waves"] is not self._waves:
             self._waves = kw["waves"]
             msg["waves"] = None if kw["waves"] is None else WavesSpec(kw["waves"].as_arrays())

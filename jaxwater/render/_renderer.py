@@ -29,6 +29,7 @@ import ctypes
 import ctypes.util
 import dataclasses
 import functools
+import inspect
 import math
 import os
 import re
@@ -50,8 +51,6 @@ _SYSTEM_PACKAGES = "libegl1 and libgl1-mesa-dri"
 AMBIENT_SKY = (0.36, 0.4, 0.46)
 AMBIENT_GROUND = (0.22, 0.2, 0.19)
 _END = object()  # the end of an iterator (next's default)
-# the keys a frame of `Renderer.render_frames` may have (render's arguments)
-_FRAME_KEYS = frozenset(("vertices", "mesh", "t", "waves", "bodies", "camera", "ripples"))
 
 
 class OpenGLUnavailableError(RuntimeError):
@@ -489,9 +488,9 @@ class Renderer:
         self._mesh_key = None
 
     def _use_slot(self, i: int) -> None:
-        """Point the per-frame targets (_frame_color, _frame_depth, _scene_color, _scene_eye,
-        _opaque_fbo, _final_fbo, _present_fbo, and the ripple layer once a mesh is set) at
-        slot i, making it on first use."""
+        """Point the per-frame targets the passes draw with (_scene_color, _scene_eye,
+        _opaque_fbo, _final_fbo, and the ripple layer once a mesh is set) at slot i, making
+        it on first use. (Reading and presenting take a slot's targets from _slots.)"""
         import moderngl
 
         ctx = self.ctx
@@ -534,10 +533,8 @@ class Renderer:
         if slot["ripple"] is None and self._mesh_key is not None:
             slot["ripple"] = self._ripple_target()
         self._slot = i
-        self._frame_color, self._frame_depth = slot["color"], slot["depth"]
         self._scene_color, self._scene_eye = slot["scene"], slot["eye"]
         self._opaque_fbo, self._final_fbo = slot["opaque"], slot["final"]
-        self._present_fbo = slot["present"]
         if slot["ripple"] is not None:
             self._ripple_tex, self._ripple_fbo = slot["ripple"]
 
@@ -1202,15 +1199,13 @@ class Renderer:
                 f"render_frames: frame {k} must be a dict of render() arguments; got "
                 f"{type(f).__name__}"
             )
-        unknown = set(f) - _FRAME_KEYS
+        unknown = set(f) - set(_FRAME_DEFAULTS) - {"vertices"}
         if unknown or "vertices" not in f:
             raise TypeError(
-                f"render_frames: frame {k} needs 'vertices' and takes only {sorted(_FRAME_KEYS)}"
-                f"; got {sorted(f)}"
+                f"render_frames: frame {k} needs 'vertices' and takes only "
+                f"{sorted({'vertices', *_FRAME_DEFAULTS})}; got {sorted(f)}"
             )
-        kw = dict(mesh=None, t=0.0, waves=None, bodies=None, camera="three_quarter", ripples=None)
-        kw.update(f)
-        return kw
+        return {**_FRAME_DEFAULTS, **f}
 
     @_current
     def draw(
@@ -1396,3 +1391,11 @@ class Renderer:
 
     def __exit__(self, *exc):
         self.release()
+
+
+# A frame of `Renderer.render_frames`: render's arguments, its defaults for all but vertices.
+_FRAME_DEFAULTS = {
+    name: p.default
+    for name, p in inspect.signature(Renderer.render).parameters.items()
+    if name not in ("self", "vertices")
+}
