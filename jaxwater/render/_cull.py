@@ -10,8 +10,17 @@ show the term gets it):
   foam_amount``: 0 wherever the water's thickness (scene eye depth - water eye depth) is at
   least ``foam_distance * max_noise / foam_amount``. Along a camera ray the eye depth grows
   by ``|PQ| cos(ray, forward)``, so that thickness is guaranteed where the triangle is
-  farther than ``reach = threshold / min cos`` from every opaque surface: the bodies
-  (bounding spheres) and the floor (only its flat bottom lies within ``reach``).
+  farther than ``reach = threshold / cos`` from every opaque surface (``cos``: the smallest
+  over the triangle's corners, which bounds it over the whole triangle, the rays within a
+  given angle of the view axis forming a convex cone). The opaque surfaces:
+  - the floor, whose mesh is exactly the pool's planes (`Floor.height` is piecewise
+    linear and `floor_mesh` has its edges at the breaks): a triangle's distance to each
+    plane is bounded below by the smallest signed distance of its bounding box's corners,
+    the rim is at least the box's distance to the pool's outline away, and the mesh cells
+    where a shore ramp meets a wall (whose diagonal need not follow the crease) count as
+    solid boxes;
+  - the bodies, by their axis-aligned bounding boxes (a capsule's segment plus its radius,
+    a box's rotated half extents).
 * ripples come from the ripple layer, which is 0 outside the rings' quads (plus the
   layer's bilinear footprint).
 """
@@ -22,7 +31,7 @@ import numpy as np
 
 from ._bodies import BOX, CAPSULE
 
-__all__ = ["FOAM", "RIPPLES", "body_radii", "water_classes"]
+__all__ = ["FOAM", "RIPPLES", "body_boxes", "body_radii", "water_classes"]
 
 FOAM, RIPPLES = 1, 2
 
@@ -62,11 +71,75 @@ def _covered(lo, hi, rects, origin, cell, shape) -> np.ndarray:
     return (total + sat[i0[:, 0], i0[:, 1]]) > 0
 
 
+def body_boxes(bodies) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned bounding boxes (lo, hi), each (N, 3), of the bodies of a checked body
+    dict (world units), as the renderer draws them: a sphere's radius, a capsule's segment
+    (half-length ``size[1]`` along its local x) plus its radius, a box's half extents."""
+    from ._bodies import rotation_matrices
+
+    c = np.asarray(bodies["position"], np.float64)
+    size = np.abs(np.asarray(bodies["size"], np.float64))
+    kind = np.asarray(bodies["kind"])
+    q = np.asarray(bodies["quaternion"], np.float64)
+    rot = np.abs(rotation_matrices(q / np.maximum(np.linalg.norm(q, axis=1), 1e-12)[:, None]))
+    ext = np.repeat(size[:, :1], 3, axis=1)  # spheres
+    cap = kind == CAPSULE
+    ext[cap] += rot[cap, :, 0] * size[cap, 1:2]
+    box = kind == BOX
+    ext[box] = np.einsum("nij,nj->ni", rot[box], size[box])
+    return c - ext, c + ext
+
+
+def _box_gap(lo, hi, blo, bhi) -> np.ndarray:
+    """(T,) distance between boxes [lo, hi] (T, 3) and one box [blo, bhi] (3,)."""
+    d = np.maximum(np.maximum(blo - hi, lo - bhi), 0.0)
+    return np.sqrt((d * d).sum(axis=1))
+
+
+def _floor_clear(lo, hi, reach, floor, bounds) -> np.ndarray:
+    """(T,) bool: is every point of each box [lo, hi] at least ``reach`` (scalar or (T,))
+    from the floor's mesh? (See the module docstring.)"""
+    x0, x1, z0, z1 = (float(b) for b in bounds)
+    w = min(floor.wall, 0.5 * (x1 - x0), 0.5 * (z1 - z0))
+    ramp = floor.shore > 0 and z0 + floor.shore < z1 - w
+    if w < floor.wall or (floor.shore > 0 and not ramp):
+        # a pool narrower than its walls or a ramp past the far wall: the mesh's breaks are
+        # not where Floor.height has them, so only the flat bottom is clear
+        zlo = z0 + max(floor.wall, floor.shore)
+        return (
+            (lo[:, 0] >= x0 + floor.wall + reach)
+            & (hi[:, 0] <= x1 - floor.wall - reach)
+            & (lo[:, 2] >= zlo + reach)
+            & (hi[:, 2] <= z1 - floor.wall - reach)
+            & (lo[:, 1] + floor.depth >= reach)
+        )
+    inside = (lo[:, 0] - x0, x1 - hi[:, 0], lo[:, 2] - z0, z1 - hi[:, 2])
+    ok = lo[:, 1] + floor.depth >= reach  # the bottom
+    # the rim lies outside the pool's outline
+    ok &= np.minimum(np.minimum(inside[0], inside[1]), np.minimum(inside[2], inside[3])) >= reach
+    # each wall's plane, y = rim - k * (distance inside from that wall)
+    k = (floor.depth + floor.rim_height) / floor.wall
+    s = np.sqrt(1.0 + k * k)
+    for d in inside:
+        ok &= (lo[:, 1] - floor.rim_height + k * d) / s >= reach
+    if ramp:
+        # the shore's plane, y = -depth + K * (z0 + shore - z), and the cells where it meets
+        # the side walls, as solid boxes
+        kk = (floor.depth + floor.rim_height) / floor.shore
+        ss = np.sqrt(1.0 + kk * kk)
+        ok &= (lo[:, 1] + floor.depth - kk * (z0 + floor.shore - lo[:, 2])) / ss >= reach
+        ys, zs = (-floor.depth, floor.rim_height), (z0, z0 + floor.shore)
+        for xs in ((x0, x0 + w), (x1 - w, x1)):
+            blo, bhi = np.array([xs[0], ys[0], zs[0]]), np.array([xs[1], ys[1], zs[1]])
+            ok &= _box_gap(lo, hi, blo, bhi) >= reach
+    return ok
+
+
 def water_classes(
     positions,
     triangles,
     *,
-    reach: float,
+    reach,
     floor=None,
     bounds=None,
     bodies=None,
@@ -79,7 +152,7 @@ def water_classes(
         positions: (V, 3) water positions as drawn (waves included), world units.
         triangles: (T, 3) int vertex indices.
         reach: distance (world units) from an opaque surface within which a triangle may
-            show foam; ``inf`` gives every triangle foam.
+            show foam, one for all triangles or (T,) one each; ``inf`` gives foam.
         floor, bounds: the `Floor` and the pool bounds (x0, x1, z0, z1) it was built for.
         bodies: a checked body dict (inactive bodies are ignored) or None.
         rings: (R, 4) [x0, z0, x1, z1] world rectangles outside which the ripple layer
@@ -94,29 +167,19 @@ def water_classes(
     lo = np.minimum(np.minimum(a, b), c)
     hi = np.maximum(np.maximum(a, b), c)
     cls = np.zeros(len(tri), np.uint8)
-    if not np.isfinite(reach):
+    reach = np.asarray(reach, np.float64)
+    if reach.ndim == 0 and not np.isfinite(reach):
         cls |= FOAM
     else:
-        x0, x1, z0, z1 = bounds
-        wall = floor.wall
-        # the flat bottom: inside the walls and past the shore's ramp
-        zlo = z0 + max(wall, floor.shore)
-        flat = (
-            (lo[:, 0] >= x0 + wall + reach)
-            & (hi[:, 0] <= x1 - wall - reach)
-            & (lo[:, 2] >= zlo + reach)
-            & (hi[:, 2] <= z1 - wall - reach)
-            & (lo[:, 1] + floor.depth >= reach)
-        )
-        near = ~flat
+        clear = _floor_clear(lo, hi, reach, floor, bounds)
         if bodies is not None and len(bodies["kind"]):
             act = np.asarray(bodies.get("active", np.ones(len(bodies["kind"]), bool)), bool)
-            c = np.asarray(bodies["position"], np.float64)[act]
-            r = body_radii(bodies)[act] + reach
-            for ci, ri in zip(c, r, strict=True):  # a handful of bodies
-                d = np.maximum(np.maximum(lo - ci, ci - hi), 0.0)
-                near |= (d * d).sum(axis=1) < ri * ri
-        cls[near] |= FOAM
+            sub = {
+                k: np.asarray(bodies[k])[act] for k in ("kind", "position", "quaternion", "size")
+            }
+            for blo, bhi in zip(*body_boxes(sub), strict=True):  # a handful of bodies
+                clear &= _box_gap(lo, hi, blo, bhi) >= reach
+        cls[~clear] |= FOAM
     if rings is not None and len(rings):
         origin, cell, shape = ring_grid
         cls[_covered(lo[:, [0, 2]], hi[:, [0, 2]], rings, origin, cell, shape)] |= RIPPLES

@@ -608,6 +608,7 @@ class Renderer:
         self._positions.filter = (moderngl.NEAREST, moderngl.NEAREST)
         tris = np.ascontiguousarray(np.asarray(mesh.triangles), dtype=np.int32)
         self._tris = tris
+        self._tri_cols = [np.ascontiguousarray(tris[:, j], dtype=np.intp) for j in range(3)]
         # rewritten every frame: the triangles sorted by shader variant (see _water_pass)
         self._water_ibo = ctx.buffer(tris.tobytes(), dynamic=True)
         self._water_sorted = False  # False: the buffer holds the triangles in mesh order
@@ -923,15 +924,19 @@ class Renderer:
         s = self.style
         # the thickness below which foam can show, plus a margin for depth precision
         thin = s.foam_distance * self._foam_max / s.foam_amount
+        p = self._water_heights(v, waves, t)
         if self._foam_max >= s.foam_amount:
             reach = math.inf
-        else:
-            if cam.ortho:
-                cos_min = 1.0
-            else:  # the frame's corner rays are the most oblique
-                proj = cam.projection_matrix(self.width / self.height)
-                cos_min = 1.0 / math.sqrt(1.0 + proj[0, 0] ** -2 + proj[1, 1] ** -2)
-            reach = thin / cos_min * 1.05 + 0.05
+        elif cam.ortho:  # every ray is the view axis
+            reach = thin * 1.05 + 0.05
+        else:  # each triangle's most oblique corner ray (see _cull)
+            d = p - np.asarray(cam.eye, np.float64)
+            cos_v = (d @ np.asarray(cam.forward, np.float64)) / np.maximum(
+                np.linalg.norm(d, axis=1), 1e-12
+            )
+            tri = self._tri_cols
+            cos_t = np.minimum(np.minimum(cos_v[tri[0]], cos_v[tri[1]]), cos_v[tri[2]])
+            reach = np.where(cos_t > 1e-3, thin / np.maximum(cos_t, 1e-3) * 1.05 + 0.05, np.inf)
         rings = grid = None
         if parts is not None:
             e = parts["radius"] + 3.0 * parts["width"] + 2.0 * self._ripple_texel
@@ -941,7 +946,7 @@ class Renderer:
             cell = max(sx, sz) / 64.0
             grid = (np.array([x0, z0]), cell, (int(sx / cell) + 1, int(sz / cell) + 1))
         cls = water_classes(
-            self._water_heights(v, waves, t),
+            p,
             self._tris,
             reach=reach,
             floor=self.floor,
