@@ -345,13 +345,30 @@ def test_render_frames_bad_input_and_calls_during_a_sequence(renderer):
     assert np.array_equal(renderer.render(v, mesh), first)  # a failed sequence leaves it usable
 
 
+@pytest.mark.parametrize("path", ["copy", "draw"])
 @pytest.mark.parametrize("camera", ["three_quarter", "top"])
-def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(renderer, camera, monkeypatch):
+def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(
+    renderer, camera, path, monkeypatch
+):
     # Each frame puts the floor back under the opaque pass's colour copy and eye depth only
     # inside the rectangle the last frame's bodies (in the same targets) could cover. With
     # bodies that jump about, vanish, leave the screen and pass behind the camera, the frames
     # must be those of a renderer that puts back every pixel every frame, bit for bit.
+    # It copies the rectangles (glCopyImageSubData), or where that does not load draws them.
     from jaxwater.render import _renderer
+
+    copies = []
+    if path == "copy":
+        fn = _renderer._gl_copy_image()
+        assert fn is not None and renderer.ctx.version_code >= 430
+
+        def counted(*args):
+            copies.append(args[12:14])
+            fn(*args)
+
+        monkeypatch.setattr(_renderer, "_gl_copy_image", lambda: counted)
+    else:
+        monkeypatch.setattr(_renderer, "_gl_copy_image", lambda: None)
 
     s = R.example_scene()
     far = {"top": [0.0, 0.0, 60.0], "three_quarter": [0.0, 80.0, 0.0]}[camera]
@@ -387,6 +404,7 @@ def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(renderer, ca
     print(
         f"{camera}: restored rectangles (share of the frame) {np.round(np.divide(area, W * H), 2)}"
     )
+    assert bool(copies) == (path == "copy")  # colour and eye depth, each rectangle
     assert 0 < min(a for a in area if a) and max(area) <= W * H
     assert (W * H in area) == (camera == "three_quarter")  # behind the camera: all of it
     assert sum(a < 0.5 * W * H for a in area) >= 6  # mostly a part of the frame

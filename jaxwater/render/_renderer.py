@@ -272,6 +272,33 @@ def _gl_flush():
     return None
 
 
+@functools.cache
+def _gl_copy_image():
+    """glCopyImageSubData (OpenGL 4.3) of the GL library, or None where it does not load.
+    On llvmpipe it is a memcpy on the calling thread; moderngl has no copy of a texture
+    rectangle."""
+    for name in ("libOpenGL.so.0", "libGL.so.1", ctypes.util.find_library("GL")):
+        if not name:
+            continue
+        try:
+            fn = ctypes.CDLL(name).glCopyImageSubData
+        except (OSError, AttributeError):
+            continue
+        u, i = ctypes.c_uint, ctypes.c_int
+        fn.restype, fn.argtypes = None, [u, u, i, i, i, i, u, u, i, i, i, i, i, i, i]
+        return fn
+    return None
+
+
+_GL_TEXTURE_2D = 0x0DE1
+
+
+def _copy_texels(fn, src, dst, rect) -> None:
+    """Copy the (x, y, w, h) rectangle of texture src to the same place in dst (mip 0)."""
+    x, y, w, h = (int(v) for v in rect)
+    fn(src.glo, _GL_TEXTURE_2D, 0, x, y, 0, dst.glo, _GL_TEXTURE_2D, 0, x, y, 0, w, h, 1)
+
+
 def _flush(ctx) -> None:
     """Send the commands issued so far to the rasteriser without waiting for them (glFlush):
     llvmpipe starts rasterising a framebuffer's commands only at a flush, a framebuffer
@@ -827,15 +854,21 @@ class Renderer:
             ctx.copy_framebuffer(slot["scene_fbo"], self._floor_scene_fbo)
             slot["floor_key"] = key
         elif slot["dirty"] is not None:  # only where the last frame's bodies were
-            slot["scene_fbo"].use()
-            ctx.viewport = (0, 0, self.width, self.height)
-            ctx.disable(moderngl.DEPTH_TEST)
-            self._floor_targets[0].use(6)
-            self._floor_targets[2].use(7)
-            for rect in slot["dirty"]:
-                ctx.scissor = rect
-                self._restore_vao.render(moderngl.TRIANGLES, vertices=3)
-            ctx.scissor = None
+            copy = _gl_copy_image() if ctx.version_code >= 430 else None
+            if copy is not None:  # texel copies: a memcpy here, no pass for the rasteriser
+                for rect in slot["dirty"]:
+                    _copy_texels(copy, self._floor_targets[0], slot["scene"], rect)
+                    _copy_texels(copy, self._floor_targets[2], slot["eye"], rect)
+            else:  # a scissored full-screen triangle per rectangle
+                slot["scene_fbo"].use()
+                ctx.viewport = (0, 0, self.width, self.height)
+                ctx.disable(moderngl.DEPTH_TEST)
+                self._floor_targets[0].use(6)
+                self._floor_targets[2].use(7)
+                for rect in slot["dirty"]:
+                    ctx.scissor = rect
+                    self._restore_vao.render(moderngl.TRIANGLES, vertices=3)
+                ctx.scissor = None
         slot["dirty"] = None
         self._opaque_fbo.use()
         ctx.viewport = (0, 0, self.width, self.height)
