@@ -161,7 +161,8 @@ def water_classes(
     """
     p = np.asarray(positions, np.float64)
     tri = np.asarray(triangles)
-    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    # (take with contiguous index columns: ~4x faster than fancy indexing by tri[:, j])
+    a, b, c = (p.take(np.ascontiguousarray(tri[:, j], np.intp), axis=0) for j in range(3))
     # (T, 3) bounding boxes (elementwise over the corners: reductions over a length-3 axis
     # are several times slower in numpy)
     lo = np.minimum(np.minimum(a, b), c)
@@ -177,8 +178,10 @@ def water_classes(
             sub = {
                 k: np.asarray(bodies[k])[act] for k in ("kind", "position", "quaternion", "size")
             }
-            for blo, bhi in zip(*body_boxes(sub), strict=True):  # a handful of bodies
-                clear &= _box_gap(lo, hi, blo, bhi) >= reach
+            blo, bhi = body_boxes(sub)  # (B, 3): all bodies at once, squared gaps
+            d = np.maximum(np.maximum(blo[None] - hi[:, None], lo[:, None] - bhi[None]), 0.0)
+            if len(blo):
+                clear &= np.einsum("tbk,tbk->tb", d, d).min(axis=1) >= reach * reach
         cls[~clear] |= FOAM
     if rings is not None and len(rings):
         origin, cell, shape = ring_grid
