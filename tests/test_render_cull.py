@@ -13,7 +13,7 @@ import pytest
 
 import jaxwater as jw
 from jaxwater.render import Floor
-from jaxwater.render._cull import FOAM, RIPPLES, body_boxes, body_radii, water_classes
+from jaxwater.render._cull import FOAM, RIPPLES, body_boxes, water_classes
 from jaxwater.render._geometry import floor_mesh
 
 MESH = jw.grid_mesh((15.0, 20.0), 0.5)
@@ -187,14 +187,6 @@ def test_body_boxes_hold_the_drawn_bodies():
         # and tight: the samples reach each face of the box
         np.testing.assert_allclose(part.min(0), lo[k], atol=0.05)
         np.testing.assert_allclose(part.max(0), hi[k], atol=0.05)
-
-
-def test_bounding_radii():
-    b = {
-        "kind": np.array([0, 1, 2]),
-        "size": np.array([[0.5, 0, 0], [0.4, 1.5, 0], [1.0, 2.0, 2.0]]),
-    }
-    np.testing.assert_allclose(body_radii(b), [0.5, 1.9, 3.0])
 
 
 def test_ripple_cells_cover_every_overlapping_triangle():

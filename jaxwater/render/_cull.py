@@ -31,18 +31,9 @@ import numpy as np
 
 from ._bodies import BOX, CAPSULE
 
-__all__ = ["FOAM", "RIPPLES", "body_boxes", "body_radii", "water_classes"]
+__all__ = ["FOAM", "RIPPLES", "body_boxes", "water_classes"]
 
 FOAM, RIPPLES = 1, 2
-
-
-def body_radii(bodies) -> np.ndarray:
-    """Bounding-sphere radius (N,) of each body in a checked body dict (world units)."""
-    size = np.asarray(bodies["size"], np.float64)
-    kind = np.asarray(bodies["kind"])
-    r = np.abs(size[:, 0])
-    r = np.where(kind == CAPSULE, r + np.abs(size[:, 1]), r)
-    return np.where(kind == BOX, np.linalg.norm(size, axis=1), r)
 
 
 def _covered(lo, hi, rects, origin, cell, shape) -> np.ndarray:
