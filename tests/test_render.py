@@ -303,7 +303,8 @@ def test_render_frames_without_a_gl_library_to_flush_with(renderer, monkeypatch)
     calls = []
     monkeypatch.setattr(_renderer, "_gl_flush", lambda: calls.append(1))
     got = list(renderer.render_frames(_moving_pool_args("top", n=4), processes=1))
-    assert len(calls) == 4 and hasattr(renderer.ctx, "_jaxwater_flush_fbo")
+    # (per frame: once after its opaque pass, once after its water pass)
+    assert len(calls) == 8 and hasattr(renderer.ctx, "_jaxwater_flush_fbo")
     assert all(np.array_equal(a, b) for a, b in zip(want, got, strict=True))
 
 

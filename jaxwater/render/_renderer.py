@@ -876,7 +876,6 @@ class Renderer:
         ctx.depth_func = "<"
         if bodies is None:
             return
-        slot["dirty"] = self._bodies_rects(bodies)
         # the body meshes are closed and wound counter-clockwise seen from outside; a frame
         # rendered upside down (for a top-row-first readback) mirrors the winding
         if self._cull_bodies:  # (off only in the test that checks it changes no pixel)
@@ -899,6 +898,11 @@ class Renderer:
             inst.write(data.tobytes())
             vao.render(moderngl.TRIANGLES, instances=k)
         ctx.disable(moderngl.CULL_FACE)
+        # start rasterising the opaque pass now (llvmpipe would wait for the next framebuffer
+        # change): the water's draws wait for it, and the rest of the frame's CPU work
+        # (these rectangles, the ripples, the triangle sort) can run beside it
+        _flush(ctx)
+        slot["dirty"] = self._bodies_rects(bodies)
 
     def _bodies_rects(self, bodies):
         """Framebuffer rectangles (x, y, w, h), one per active body on screen, that hold
