@@ -5,6 +5,7 @@ Reference images live in tests/images (made by ``python tests/test_render.py --u
 
 from __future__ import annotations
 
+import itertools
 import os
 import subprocess
 import sys
@@ -437,6 +438,42 @@ def test_shader_variants_leave_the_pixels_unchanged(renderer, camera, monkeypatc
     print(f"{camera}: triangles plain / foam / ripples / both over 8 frames: {counts}")
     assert counts[0] > 0.3 * counts.sum()  # the split does leave work out
     assert counts[2] + counts[3] > 0  # and rings were live
+
+
+def test_water_draws_cover_every_triangle_ripple_variants_first(renderer, monkeypatch):
+    # The water's draws (a shader variant each) together draw every triangle once, those
+    # that read the ripple layer first (so no draw waits for the rest of the water to be
+    # rasterised, see Renderer._water_pass); a frame on its own flushes after each draw, a
+    # sequence only once at its end (llvmpipe blocks when its command batches run out).
+    from jaxwater.render import _renderer
+
+    monkeypatch.setattr(_renderer, "_CULL_MIN_PIXELS", 0)
+    seen, flushes = [], []
+    water_pass = renderer._water_pass
+
+    def spy(v, ranges, indices, flush_each=False):
+        seen.append((list(ranges), flush_each, len(flushes)))
+        water_pass(v, ranges, indices, flush_each=flush_each)
+        seen[-1] += (len(flushes),)
+
+    real = _renderer._gl_flush()
+    assert real is not None  # (this machine's libGL; the fallback is tested above)
+    monkeypatch.setattr(_renderer, "_gl_flush", lambda: lambda: (flushes.append(1), real()))
+    monkeypatch.setattr(renderer, "_water_pass", spy)
+    _moving_pool_frames(renderer, "three_quarter")
+    n_single = len(seen)
+    list(renderer.render_frames(_moving_pool_args("three_quarter"), processes=1))
+    n_tris = 3 * len(renderer._tris)
+    for k, (ranges, flush_each, f0, f1) in enumerate(seen):
+        spans = sorted((first, first + count) for *_, first, count in ranges)
+        assert spans[0][0] == 0 and spans[-1][1] == n_tris
+        assert all(a[1] == b[0] for a, b in itertools.pairwise(spans))
+        reads = [rip for _, rip, _, _ in ranges]
+        assert reads == sorted(reads, reverse=True)  # the ripple variants first
+        assert flush_each == (k < n_single)
+        assert f1 - f0 == (len(ranges) if flush_each else 0)
+    assert any(any(rip for _, rip, _, _ in s[0]) for s in seen)  # rings were live
+    assert any(len(s[0]) >= 3 for s in seen)
 
 
 @pytest.mark.parametrize("camera", ["three_quarter", "top"])

@@ -999,6 +999,12 @@ class Renderer:
             if counts[c]:
                 out.append((bool(c & FOAM), bool(c & RIPPLES), first, 3 * int(counts[c])))
                 first += 3 * int(counts[c])
+        # the variants that read the ripple layer first: the first draw that samples a
+        # texture a queued pass still renders into makes llvmpipe flush and wait for every
+        # command before it; the ripple pass is queued right after the opaque pass, which the
+        # first water draw waits for anyway, so drawn first they add no wait (drawn last,
+        # they waited for the rest of the water to be rasterised: ~3 ms of the main thread)
+        out.sort(key=lambda r: not r[1])
         return out, np.ascontiguousarray(self._tris[order])
 
     def _water_vao(self, foam: bool, ripples: bool):
@@ -1010,7 +1016,12 @@ class Renderer:
             )
         return self._water_vaos[key]
 
-    def _water_pass(self, v, ranges, indices) -> None:
+    def _water_pass(self, v, ranges, indices, flush_each: bool = False) -> None:
+        """The water's draws, a variant each. ``flush_each``: send each draw to the rasteriser
+        as soon as it is issued, so rasterising starts while the rest are set up; for a
+        frame drawn on its own (render, draw). A pipelined frame (render_frames, draw_ahead)
+        flushes once at the end: llvmpipe keeps only a few command batches (scenes) in
+        flight and blocks when they are used up, and there the previous frame holds some."""
         import moderngl
 
         ctx = self.ctx
@@ -1034,6 +1045,8 @@ class Renderer:
         for foam, ripples, first, count in ranges:
             vao = self._water_vao(foam, ripples)
             vao.render(moderngl.TRIANGLES, vertices=count, first=first)
+            if flush_each:
+                _flush(ctx)
 
     def _front(self, flip, vertices, mesh, t, waves, bodies, camera, ripples):
         """A frame's work up to its water pass: the inputs, the opaque and ripple passes
@@ -1059,14 +1072,15 @@ class Renderer:
         ranges, indices = self._variant_ranges(v, waves, t, b, cam, parts)
         return v, ranges, indices
 
-    def _back(self, front) -> None:
+    def _back(self, front, flush_each: bool = False) -> None:
         """The water pass of a frame `_front` prepared (in the same slot)."""
-        self._water_pass(*front)
+        self._water_pass(*front, flush_each=flush_each)
         if self._pass_mark:
             self._pass_mark("water")
 
     def _frame(self, flip, vertices, mesh, t, waves, bodies, camera, ripples):
-        self._back(self._front(flip, vertices, mesh, t, waves, bodies, camera, ripples))
+        # (a frame on its own: nothing else in flight, see _water_pass)
+        self._back(self._front(flip, vertices, mesh, t, waves, bodies, camera, ripples), True)
 
     # ---- public ---------------------------------------------------------------------------
     @_current
