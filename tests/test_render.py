@@ -270,6 +270,42 @@ def test_render_frames_gives_the_frames_of_render(renderer, camera, sort, proces
     assert np.array_equal(_moving_pool_frames(renderer, camera, n=3)[-1], one[2])
 
 
+@pytest.mark.parametrize("processes", [1, 2])
+def test_render_frames_from_a_generator_that_refills_its_arrays(renderer, processes):
+    # A simulation loop may hand out the same arrays every step, refilled in place; the
+    # sequence reads frames ahead of the ones it has given back (and sends some to its
+    # helper), so it must not keep views of them: the frames are render()'s.
+    want = _moving_pool_frames(renderer, "three_quarter")
+
+    def refilled():
+        v = b = None
+        for f in _moving_pool_args("three_quarter"):
+            if v is None:
+                v, b = f["vertices"].copy(), {k: np.array(a) for k, a in f["bodies"].items()}
+            v[...] = f["vertices"]
+            for k, a in f["bodies"].items():
+                b[k][...] = a
+            yield dict(f, vertices=v, bodies=b)
+
+    got = list(renderer.render_frames(refilled(), processes=processes))
+    assert all(np.array_equal(a, b) for a, b in zip(want, got, strict=True))
+
+
+def test_render_frames_two_processes_stopped_early(renderer):
+    # The helper has up to two frames queued or done; a sequence stopped early collects
+    # them, and the next sequence and render() go on as if nothing was pending.
+    want = _moving_pool_frames(renderer, "top")
+    for stop in (0, 1, 2, 5):
+        for k, f in enumerate(renderer.render_frames(_moving_pool_args("top"), processes=2)):
+            assert np.array_equal(f, want[k])
+            if k == stop:
+                break
+        assert renderer._helper.pending == 0
+    assert np.array_equal(_moving_pool_frames(renderer, "top", n=2)[1], want[1])
+    again = list(renderer.render_frames(_moving_pool_args("top", n=5), processes=2))
+    assert all(np.array_equal(a, b) for a, b in zip(want, again))
+
+
 def test_render_frames_helper_process_at_full_size_and_its_lifetime():
     # At 1280x720 (where the water's triangles are sorted into shader variants) the helper
     # process's frames are render()'s too; it is kept between sequences, a borrowed context

@@ -11,7 +11,9 @@ the caller's script, with its own EGL context) and kept until the renderer is re
 The caller keeps all the state that runs across frames: it updates the `Ripples` for every
 frame in order and sends the helper the particles of its frames (`FixedRipples`), so the
 frames are the same, pixel for pixel, as `render` gives. Frames come back through a shared
-memory map.
+memory map with room for two, so the caller can queue the helper's next frame before it
+collects the last one: the helper then goes from one frame to the next without waiting for
+the caller.
 """
 
 from __future__ import annotations
@@ -23,11 +25,14 @@ import subprocess
 import sys
 import tempfile
 import weakref
+from collections import deque
 from multiprocessing.connection import Connection
 
 import numpy as np
 
 __all__ = ["FixedRipples", "FrameHelper", "MeshSpec", "WavesSpec"]
+
+DEPTH = 2  # frames the helper can hold at once (queued or done but not collected)
 
 
 class FixedRipples:
@@ -77,8 +82,8 @@ def _serve(conn: Connection, path: str) -> None:
             conn.send(("error", f"{type(e).__name__}: {e}"))
             return
         with open(path, "r+b") as f:
-            buf = mmap.mmap(f.fileno(), config["width"] * config["height"] * 4)
-        out = np.ndarray((config["height"], config["width"], 4), np.uint8, buffer=buf)
+            buf = mmap.mmap(f.fileno(), DEPTH * config["width"] * config["height"] * 4)
+        out = np.ndarray((DEPTH, config["height"], config["width"], 4), np.uint8, buffer=buf)
         conn.send(("ready", None))
         mesh = waves = None
         while True:
@@ -93,10 +98,11 @@ def _serve(conn: Connection, path: str) -> None:
             if not isinstance(msg.get("waves"), str):
                 waves = msg["waves"]
             kw = dict(msg, mesh=mesh, waves=waves)
+            i = kw.pop("buffer")
             try:
                 r._use_slot(0)
                 r._frame(True, **kw)
-                r._slots[0]["present"].read_into(out, components=4, alignment=1)
+                r._slots[0]["present"].read_into(out[i], components=4, alignment=1)
                 conn.send(("ok", None))
             except Exception as e:
                 conn.send(("error", f"{type(e).__name__}: {e}"))
@@ -130,7 +136,7 @@ class FrameHelper:
 
     def __init__(self, config: dict):
         self.width, self.height = config["width"], config["height"]
-        size = self.width * self.height * 4
+        size = DEPTH * self.width * self.height * 4
         shm = "/dev/shm" if os.path.isdir("/dev/shm") else None
         fd, path = tempfile.mkstemp(prefix="jaxwater-frame-", dir=shm)
         try:
@@ -155,7 +161,7 @@ class FrameHelper:
         self._conn.send(config)
         self._path = path
         self._ready = False
-        self._pending = False
+        self._pending = deque()  # the buffers of the frames submitted, oldest first
         self._mesh = None
         self._waves = None
         self._finalize = weakref.finalize(self, _stop, self._proc, self._conn, self._buf)
@@ -176,11 +182,18 @@ class FrameHelper:
             except FileNotFoundError:
                 pass
 
+    @property
+    def pending(self) -> int:
+        """Frames submitted and not collected yet."""
+        return len(self._pending)
+
     def submit(self, kw: dict) -> None:
-        """Send one frame (render arguments with a `FixedRipples` or None for ripples)."""
-        if self._pending:
-            raise RuntimeError("FrameHelper.submit: the last frame was not collected")
-        msg = dict(kw, mesh=None, waves="same")
+        """Send one frame (render arguments with a `FixedRipples` or None for ripples); up to
+        `DEPTH` may be pending, and `result` gives them back in order."""
+        if len(self._pending) >= DEPTH:
+            raise RuntimeError(f"FrameHelper.submit: {DEPTH} frames are not collected yet")
+        i = (self._pending[-1] + 1) % DEPTH if self._pending else 0
+        msg = dict(kw, mesh=None, waves="same", buffer=i)
         # (the caller passes its renderer's mesh, which is a new object only for a new grid)
         if kw["mesh"] is not self._mesh:
             self._mesh = kw["mesh"]
@@ -192,22 +205,23 @@ class FrameHelper:
         if kw["bodies"] is not None:
             msg["bodies"] = {k: np.asarray(v) for k, v in kw["bodies"].items()}
         self._conn.send(msg)
-        self._pending = True
+        self._pending.append(i)
 
     def result(self) -> np.ndarray:
-        """The frame last submitted, as `Renderer.render` returns it (its own copy)."""
+        """The oldest frame submitted and not collected, as `Renderer.render` returns it (its
+        own copy)."""
         if not self._pending:
             raise RuntimeError("FrameHelper.result: no frame submitted")
-        self._pending = False
+        i = self._pending.popleft()
         while not self._ready:
             self._receive()
         self._receive()
-        rgba = np.frombuffer(self._buf, np.uint8).reshape(self.height, self.width, 4).copy()
-        return rgba[..., :3]
+        frames = np.frombuffer(self._buf, np.uint8).reshape(DEPTH, self.height, self.width, 4)
+        return frames[i].copy()[..., :3]
 
     def drain(self) -> None:
-        """Collect and drop a frame still being rendered (a sequence stopped early)."""
-        if self._pending:
+        """Collect and drop the frames still being rendered (a sequence stopped early)."""
+        while self._pending:
             try:
                 self.result()
             except RuntimeError:

@@ -30,6 +30,7 @@ import ctypes.util
 import dataclasses
 import functools
 import inspect
+import itertools
 import math
 import os
 import re
@@ -1195,7 +1196,9 @@ class Renderer:
     def _frames_two_processes(self, frames):
         """render_frames with the helper process (see `_parallel`): frames k + 1, k + 3, ...
         are rendered there while this process renders k, k + 2, ...; the ripples advance
-        here, in order, and the helper gets each of its frames' particles."""
+        here, in order, and the helper gets each of its frames' particles. The next pair is
+        prepared (and the helper's frame of it queued) while this process's frame of the
+        pair before rasterises, so neither process waits for the other between frames."""
         from ._parallel import FixedRipples, FrameHelper
 
         if self._helper is None or not self._helper.alive:
@@ -1209,40 +1212,49 @@ class Renderer:
                 )
             )
         helper = self._helper
+        it = iter(frames)
+        count = itertools.count()
 
-        def prepared(f, k):
-            kw = self._frame_args(f, k)
+        def prepared():
+            """The next frame's arguments, checked, as copies (a caller may refill its arrays
+            for the frame after), or None at the end."""
+            f = next(it, _END)
+            if f is _END:
+                return None
+            kw = self._frame_args(f, next(count))
             if self._own_ctx:  # (the caller may have drawn with another context meanwhile)
                 self.ctx.__enter__()
             # checked here, so a bad frame raises here whichever process renders it
             v, t = self._inputs(kw["vertices"], kw["mesh"], kw["waves"], kw["t"])
             b = check_bodies(kw["bodies"])
             self._resolve_camera(kw["camera"])
-            kw.update(vertices=v, t=t, mesh=self._mesh)
+            if b is not None:
+                b = {name: np.array(a) for name, a in b.items()}
+            kw.update(vertices=np.array(v), t=t, mesh=self._mesh, bodies=b)
             if kw["ripples"] is not None:
                 kw["ripples"] = FixedRipples(
                     self._ripple_update(kw["ripples"], b, v, kw["waves"], t)
                 )
             return kw
 
-        it = iter(frames)
-        k = 0
+        def pair():
+            mine = prepared()
+            theirs = None if mine is None else prepared()
+            if theirs is not None:
+                helper.submit(theirs)
+            return mine, theirs
+
         try:
-            while True:
-                f = next(it, _END)
-                if f is _END:
-                    break
-                mine = prepared(f, k)
-                f = next(it, _END)
-                theirs = None if f is _END else prepared(f, k + 1)
-                if theirs is not None:
-                    helper.submit(theirs)
+            mine, theirs = pair()
+            while mine is not None:
                 self._use_slot(0)
                 self._frame(True, **mine)
+                # (while it rasterises; the helper has its next frame before it ends this one)
+                after = pair() if theirs is not None else (None, None)
                 yield self._read(0)
                 if theirs is not None:
                     yield helper.result()
-                k += 2
+                mine, theirs = after
         finally:
             helper.drain()
             if self.ctx is not None and self._own_ctx:
