@@ -1134,8 +1134,11 @@ class Renderer:
         pixel for pixel, as one `render` call each, but come faster: each frame is prepared
         and drawn up to its water pass while the one before is still being rasterised (Mesa's
         llvmpipe rasterises on worker threads), and it is rasterised while the caller works on
-        the frame before it (encoding a video, say). Don't call the renderer's other methods
-        until the sequence is done (or the generator closed): they raise RuntimeError.
+        the frame before it (encoding a video, say). ``frames`` is read up to three frames
+        ahead of the one given back, and what the renderer keeps of a frame it has read is
+        a copy: a generator may refill the same arrays for every frame. Don't call the
+        renderer's other methods until the sequence is done (or the generator closed): they
+        raise RuntimeError.
 
         Args:
             frames: the frames' arguments, one dict each.
