@@ -424,8 +424,8 @@ def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(
     rects = []
     spy = _renderer.Renderer._bodies_rects
 
-    def record(self, bodies):
-        rects.append(spy(self, bodies))
+    def record(self, bodies, vp):
+        rects.append(spy(self, bodies, vp))
         return rects[-1]
 
     monkeypatch.setattr(_renderer.Renderer, "_bodies_rects", record)
@@ -446,6 +446,29 @@ def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(
     assert 0 < min(a for a in area if a) and max(area) <= W * H
     assert (W * H in area) == (camera == "three_quarter")  # behind the camera: all of it
     assert sum(a < 0.5 * W * H for a in area) >= 6  # mostly a part of the frame
+
+
+def test_a_frame_stopped_before_its_water_pass_leaves_no_body_behind(renderer, monkeypatch):
+    # The bodies' rectangles to restore are found after the water pass is issued; a frame
+    # that stops between its opaque and water passes (an error, an interrupt) must still have
+    # its bodies taken out of the refracted copy and the eye depth for the next frame.
+    s = R.example_scene()
+    plain = dict(vertices=s["vertices"], mesh=s["mesh"], t=s["t"], waves=s["waves"])
+    want = renderer.render(**plain)
+    ranges = renderer._variant_ranges
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    for bodies in (s["bodies"], None):
+        monkeypatch.setattr(renderer, "_variant_ranges", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            renderer.render(**plain, bodies=s["bodies"])
+        monkeypatch.setattr(renderer, "_variant_ranges", ranges)
+        if bodies is not None:  # a frame with the bodies elsewhere, then one without
+            b = dict(bodies, position=bodies["position"] + np.float32([3.0, 0.0, 3.0]))
+            renderer.render(**plain, bodies=b)
+        assert np.array_equal(renderer.render(**plain), want)
 
 
 @pytest.mark.parametrize("camera", ["three_quarter", "top"])
