@@ -424,8 +424,8 @@ def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(
     rects = []
     spy = _renderer.Renderer._bodies_rects
 
-    def record(self, bodies, vp):
-        rects.append(spy(self, bodies, vp))
+    def record(self, bodies):
+        rects.append(spy(self, bodies))
         return rects[-1]
 
     monkeypatch.setattr(_renderer.Renderer, "_bodies_rects", record)
@@ -449,9 +449,9 @@ def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(
 
 
 def test_a_frame_stopped_before_its_water_pass_leaves_no_body_behind(renderer, monkeypatch):
-    # The bodies' rectangles to restore are found after the water pass is issued; a frame
-    # that stops between its opaque and water passes (an error, an interrupt) must still have
-    # its bodies taken out of the refracted copy and the eye depth for the next frame.
+    # A frame that stops between its opaque and water passes (an error, an interrupt) must
+    # still have its bodies taken out of the refracted copy and the eye depth for the next
+    # frame (the slot's rectangles to restore are found right after the bodies are drawn).
     s = R.example_scene()
     plain = dict(vertices=s["vertices"], mesh=s["mesh"], t=s["t"], waves=s["waves"])
     want = renderer.render(**plain)

@@ -901,17 +901,15 @@ class Renderer:
         ctx.disable(moderngl.CULL_FACE)
         # start rasterising the opaque pass now (llvmpipe would wait for the next framebuffer
         # change): the water's draws wait for it, and the rest of the frame's CPU work
-        # before them (the ripples, the triangle sort) can run beside it
+        # (these rectangles, the ripples, the triangle sort) can run beside it
         _flush(ctx)
-        # all of it to restore until _back finds the bodies' rectangles (a frame stopped
-        # before its water pass, by an error or an interrupt, leaves no stale body behind)
-        slot["dirty"] = [(0, 0, self.width, self.height)]
+        slot["dirty"] = self._bodies_rects(bodies)
 
-    def _bodies_rects(self, bodies, vp):
+    def _bodies_rects(self, bodies):
         """Framebuffer rectangles (x, y, w, h), one per active body on screen, that hold
         every pixel the body can cover in this frame (the corners of its oriented bounding
         box projected, plus a margin); the whole frame when a corner is not in front of the
-        camera; or None when no body is drawn. ``vp``: the frame's view-projection."""
+        camera; or None when no body is drawn."""
         sel = np.asarray(bodies["active"], bool)
         if not sel.any():
             return None
@@ -928,10 +926,10 @@ class Renderer:
         rot = rotation_matrices(np.asarray(bodies["quaternion"], np.float64)[sel])
         q = np.einsum("nij,nkj->nki", rot, _CUBE[None] * half[:, None])  # (N, 8, 3)
         corners = (c[:, None, :] + q).reshape(-1, 3)  # the oriented boxes' corners
-        w = corners @ vp[3, :3] + vp[3, 3]
+        w = corners @ self._vp[3, :3] + self._vp[3, 3]
         if not (w > 1e-6).all():
             return [(0, 0, self.width, self.height)]
-        ndc = ((corners @ vp[:2, :3].T + vp[:2, 3]) / w[:, None]).reshape(-1, 8, 2)
+        ndc = ((corners @ self._vp[:2, :3].T + self._vp[:2, 3]) / w[:, None]).reshape(-1, 8, 2)
         size = np.array([self.width, self.height])
         lo = np.maximum(np.floor((ndc.min(1) + 1) * 0.5 * size) - 2, 0).astype(int)
         hi = np.minimum(np.ceil((ndc.max(1) + 1) * 0.5 * size) + 2, size).astype(int)
@@ -1073,16 +1071,11 @@ class Renderer:
         if mark:
             mark("ripples")
         ranges, indices = self._variant_ranges(v, waves, t, b, cam, parts)
-        return v, ranges, indices, b, self._vp
+        return v, ranges, indices
 
     def _back(self, front, flush_each: bool = False) -> None:
-        """The water pass of a frame `_front` prepared (in the same slot), then the bodies'
-        rectangles for the slot's next frame to restore (found here, while the water
-        rasterises: before it, the cores would wait for them)."""
-        v, ranges, indices, bodies, vp = front
-        self._water_pass(v, ranges, indices, flush_each=flush_each)
-        if bodies is not None:
-            self._slots[self._slot]["dirty"] = self._bodies_rects(bodies, vp)
+        """The water pass of a frame `_front` prepared (in the same slot)."""
+        self._water_pass(*front, flush_each=flush_each)
         if self._pass_mark:
             self._pass_mark("water")
 
