@@ -1,4 +1,4 @@
-"""Which water triangles need the foam and ripple terms of the water shader (numpy only).
+"""Which water triangles need the foam and ripple terms of the water shader.
 
 Part of `jaxwater.render`. llvmpipe (Mesa's CPU rasteriser) runs both sides of every
 branch in a shader, so leaving a term out of a pixel only pays as a separately compiled
@@ -23,6 +23,9 @@ show the term gets it):
     a box's rotated half extents).
 * ripples come from the ripple layer, which is 0 outside the rings' quads (plus the
   layer's bilinear footprint).
+
+`water_classes_reference` is the rule in numpy; `water_classes` runs the same rule compiled
+(`_cull_native`, numba) where it can, and falls back to the reference.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import numpy as np
 
 from ._bodies import BOX, CAPSULE
 
-__all__ = ["FOAM", "RIPPLES", "body_boxes", "water_classes"]
+__all__ = ["FOAM", "RIPPLES", "body_boxes", "water_classes", "water_classes_reference"]
 
 FOAM, RIPPLES = 1, 2
 
@@ -137,6 +140,45 @@ def water_classes(
     rings=None,
     ring_grid=None,
 ) -> np.ndarray:
+    """`water_classes_reference`, compiled where numba is (the same classes, bit for bit)."""
+    from . import _cull_native
+
+    reach = np.asarray(reach, np.float64)
+    foam_all = reach.ndim == 0 and not np.isfinite(reach)
+    if not _cull_native.available() or (floor is None and not foam_all):
+        return water_classes_reference(
+            positions,
+            triangles,
+            reach=reach,
+            floor=floor,
+            bounds=bounds,
+            bodies=bodies,
+            rings=rings,
+            ring_grid=ring_grid,
+        )
+    blo = bhi = np.zeros((0, 3))
+    if bodies is not None and len(bodies["kind"]) and not foam_all:
+        act = np.asarray(bodies.get("active", np.ones(len(bodies["kind"]), bool)), bool)
+        if act.any():
+            blo, bhi = body_boxes(
+                {k: np.asarray(bodies[k])[act] for k in ("kind", "position", "quaternion", "size")}
+            )
+    return _cull_native.water_classes_native(
+        positions, triangles, reach, floor, bounds, blo, bhi, rings, ring_grid, foam_all
+    )
+
+
+def water_classes_reference(
+    positions,
+    triangles,
+    *,
+    reach,
+    floor=None,
+    bounds=None,
+    bodies=None,
+    rings=None,
+    ring_grid=None,
+) -> np.ndarray:
     """Shader variant per water triangle: FOAM | RIPPLES bits, (T,) uint8.
 
     Args:
@@ -172,7 +214,9 @@ def water_classes(
             blo, bhi = body_boxes(sub)  # (B, 3): all bodies at once, squared gaps
             d = np.maximum(np.maximum(blo[None] - hi[:, None], lo[:, None] - bhi[None]), 0.0)
             if len(blo):
-                clear &= np.einsum("tbk,tbk->tb", d, d).min(axis=1) >= reach * reach
+                # (the sum in this order, as the compiled form adds them)
+                gap2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
+                clear &= gap2.min(axis=1) >= reach * reach
         cls[~clear] |= FOAM
     if rings is not None and len(rings):
         origin, cell, shape = ring_grid
