@@ -1,7 +1,8 @@
 """Tests of jaxwater.render._cull: which water triangles get the foam / ripple shader terms.
 
-Numpy only (no OpenGL): the classes against brute-force geometry. That the split leaves the
-rendered pixels unchanged is tested on real frames in test_render.py.
+No OpenGL: the classes against brute-force geometry, and the compiled form (numba) against
+the numpy rule. That the split leaves the rendered pixels unchanged is tested on real frames
+in test_render.py.
 """
 
 from __future__ import annotations
