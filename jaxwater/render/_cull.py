@@ -30,6 +30,8 @@ show the term gets it):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._bodies import BOX, CAPSULE
@@ -90,13 +92,42 @@ def _box_gap(lo, hi, blo, bhi) -> np.ndarray:
     return np.sqrt((d * d).sum(axis=1))
 
 
+FLAT, WALLS, SHORE = 0, 1, 2  # how `_floor_clear` tests a floor (see _floor_planes)
+
+
+def _floor_planes(floor, bounds) -> tuple:
+    """How the floor's mesh is tested, shared by both forms of the rule: (mode, w, k, s, kk,
+    ss). mode FLAT: the mesh's breaks are not where Floor.height has them, only the flat
+    bottom counts as clear; WALLS: the four wall planes (slope k, s = sqrt(1 + k^2)) of
+    walls w wide; SHORE: those and the shore ramp's plane (slope kk, ss = sqrt(1 + kk^2))."""
+    x0, x1, z0, z1 = (float(b) for b in bounds)
+    w = min(floor.wall, 0.5 * (x1 - x0), 0.5 * (z1 - z0))
+    ramp = floor.shore > 0 and z0 + floor.shore < z1 - w
+    k = (floor.depth + floor.rim_height) / floor.wall
+    kk = (floor.depth + floor.rim_height) / floor.shore if ramp else 0.0
+    if w < floor.wall or (floor.shore > 0 and not ramp):
+        mode = FLAT
+    else:
+        mode = SHORE if ramp else WALLS
+    return mode, w, k, math.sqrt(1.0 + k * k), kk, math.sqrt(1.0 + kk * kk)
+
+
+def _active_boxes(bodies) -> tuple[np.ndarray, np.ndarray]:
+    """`body_boxes` of the active bodies of a checked body dict (or None): (B, 3) each."""
+    if bodies is None or not len(bodies["kind"]):
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    act = np.asarray(bodies.get("active", np.ones(len(bodies["kind"]), bool)), bool)
+    return body_boxes(
+        {k: np.asarray(bodies[k])[act] for k in ("kind", "position", "quaternion", "size")}
+    )
+
+
 def _floor_clear(lo, hi, reach, floor, bounds) -> np.ndarray:
     """(T,) bool: is every point of each box [lo, hi] at least ``reach`` (scalar or (T,))
     from the floor's mesh? (See the module docstring.)"""
     x0, x1, z0, z1 = (float(b) for b in bounds)
-    w = min(floor.wall, 0.5 * (x1 - x0), 0.5 * (z1 - z0))
-    ramp = floor.shore > 0 and z0 + floor.shore < z1 - w
-    if w < floor.wall or (floor.shore > 0 and not ramp):
+    mode, w, k, s, kk, ss = _floor_planes(floor, bounds)
+    if mode == FLAT:
         # a pool narrower than its walls or a ramp past the far wall: the mesh's breaks are
         # not where Floor.height has them, so only the flat bottom is clear
         zlo = z0 + max(floor.wall, floor.shore)
@@ -112,15 +143,11 @@ def _floor_clear(lo, hi, reach, floor, bounds) -> np.ndarray:
     # the rim lies outside the pool's outline
     ok &= np.minimum(np.minimum(inside[0], inside[1]), np.minimum(inside[2], inside[3])) >= reach
     # each wall's plane, y = rim - k * (distance inside from that wall)
-    k = (floor.depth + floor.rim_height) / floor.wall
-    s = np.sqrt(1.0 + k * k)
     for d in inside:
         ok &= (lo[:, 1] - floor.rim_height + k * d) / s >= reach
-    if ramp:
+    if mode == SHORE:
         # the shore's plane, y = -depth + K * (z0 + shore - z), and the cells where it meets
         # the side walls, as solid boxes
-        kk = (floor.depth + floor.rim_height) / floor.shore
-        ss = np.sqrt(1.0 + kk * kk)
         ok &= (lo[:, 1] + floor.depth - kk * (z0 + floor.shore - lo[:, 2])) / ss >= reach
         ys, zs = (-floor.depth, floor.rim_height), (z0, z0 + floor.shore)
         for xs in ((x0, x0 + w), (x1 - w, x1)):
@@ -156,13 +183,7 @@ def water_classes(
             rings=rings,
             ring_grid=ring_grid,
         )
-    blo = bhi = np.zeros((0, 3))
-    if bodies is not None and len(bodies["kind"]) and not foam_all:
-        act = np.asarray(bodies.get("active", np.ones(len(bodies["kind"]), bool)), bool)
-        if act.any():
-            blo, bhi = body_boxes(
-                {k: np.asarray(bodies[k])[act] for k in ("kind", "position", "quaternion", "size")}
-            )
+    blo, bhi = _active_boxes(None if foam_all else bodies)
     return _cull_native.water_classes_native(
         positions, triangles, reach, floor, bounds, blo, bhi, rings, ring_grid, foam_all
     )
@@ -206,17 +227,12 @@ def water_classes_reference(
         cls |= FOAM
     else:
         clear = _floor_clear(lo, hi, reach, floor, bounds)
-        if bodies is not None and len(bodies["kind"]):
-            act = np.asarray(bodies.get("active", np.ones(len(bodies["kind"]), bool)), bool)
-            sub = {
-                k: np.asarray(bodies[k])[act] for k in ("kind", "position", "quaternion", "size")
-            }
-            blo, bhi = body_boxes(sub)  # (B, 3): all bodies at once, squared gaps
+        blo, bhi = _active_boxes(bodies)  # (B, 3): all bodies at once, squared gaps
+        if len(blo):
             d = np.maximum(np.maximum(blo[None] - hi[:, None], lo[:, None] - bhi[None]), 0.0)
-            if len(blo):
-                # (the sum in this order, as the compiled form adds them)
-                gap2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
-                clear &= gap2.min(axis=1) >= reach * reach
+            # (the sum in this order, as the compiled form adds them)
+            gap2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
+            clear &= gap2.min(axis=1) >= reach * reach
         cls[~clear] |= FOAM
     if rings is not None and len(rings):
         origin, cell, shape = ring_grid

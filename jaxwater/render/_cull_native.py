@@ -18,6 +18,8 @@ import warnings
 
 import numpy as np
 
+from ._cull import _floor_planes
+
 __all__ = ["available", "water_classes_native"]
 
 _KERNEL = None  # the compiled loop, once built; False when it cannot be
@@ -30,8 +32,8 @@ def _build():
 
     @jit
     def kernel(p, tri, reach, fl, blo, bhi, rings, origin, cell, shape, foam_all, out):
-        # fl: mode (0 rectangle, 1 planes, 2 planes + shore ramp), x0, x1, z0, z1, wall,
-        #     depth, rim height, shore, w, k, s, kk, ss
+        # fl: mode (_cull.FLAT 0, WALLS 1, SHORE 2), x0, x1, z0, z1, wall, depth, rim
+        #     height, shore, then _floor_planes' w, k, s, kk, ss
         mode = int(fl[0])
         x0, x1, z0, z1, wall, depth, rim, shore = (
             fl[1],
@@ -72,6 +74,7 @@ def _build():
             lo1 = min(min(p[ia, 1], p[ib, 1]), p[ic, 1])
             lo2 = min(min(p[ia, 2], p[ib, 2]), p[ic, 2])
             hi0 = max(max(p[ia, 0], p[ib, 0]), p[ic, 0])
+            hi1 = max(max(p[ia, 1], p[ib, 1]), p[ic, 1])
             hi2 = max(max(p[ia, 2], p[ib, 2]), p[ic, 2])
             c = 0
             if foam_all:
@@ -95,7 +98,6 @@ def _build():
                     ok = ok and ((lo1 - rim + k * d3) / s >= rt)
                     if mode == 2 and ok:
                         ok = (lo1 + depth - kk * (z0 + shore - lo2)) / ss >= rt
-                        hi1 = max(max(p[ia, 1], p[ib, 1]), p[ic, 1])
                         for side in range(2):
                             bx0 = x0 if side == 0 else x1 - w
                             bx1 = x0 + w if side == 0 else x1
@@ -104,7 +106,6 @@ def _build():
                             g2 = max(max(z0 - hi2, lo2 - (z0 + shore)), 0.0)
                             ok = ok and (math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) >= rt)
                 if ok and nb:
-                    hi1 = max(max(p[ia, 1], p[ib, 1]), p[ic, 1])
                     best = np.inf
                     for b in range(nb):
                         g0 = max(max(blo[b, 0] - hi0, lo0 - bhi[b, 0]), 0.0)
@@ -170,14 +171,10 @@ def available() -> bool:
 def water_classes_native(p, tri, reach, floor, bounds, blo, bhi, rings, ring_grid, foam_all):
     """The compiled loop (see `_cull.water_classes` for the arguments; ``blo``, ``bhi``: the
     active bodies' boxes; ``foam_all``: every triangle gets foam)."""
-    x0, x1, z0, z1 = (float(b) for b in bounds) if bounds is not None else (0.0,) * 4
     fl = np.zeros(14)
     if floor is not None and not foam_all:
-        w = min(floor.wall, 0.5 * (x1 - x0), 0.5 * (z1 - z0))
-        ramp = floor.shore > 0 and z0 + floor.shore < z1 - w
-        mode = 0 if (w < floor.wall or (floor.shore > 0 and not ramp)) else (2 if ramp else 1)
-        k = (floor.depth + floor.rim_height) / floor.wall
-        kk = (floor.depth + floor.rim_height) / floor.shore if ramp else 0.0
+        x0, x1, z0, z1 = (float(b) for b in bounds)
+        mode, w, k, s, kk, ss = _floor_planes(floor, bounds)
         fl[:] = (
             mode,
             x0,
@@ -190,9 +187,9 @@ def water_classes_native(p, tri, reach, floor, bounds, blo, bhi, rings, ring_gri
             floor.shore,
             w,
             k,
-            math.sqrt(1.0 + k * k),
+            s,
             kk,
-            math.sqrt(1.0 + kk * kk),
+            ss,
         )
     n = len(tri)
     r = np.asarray(reach, np.float64)
