@@ -16,8 +16,6 @@ $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.lock
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
-	$(BIN)/python -m jaxwater._native  # compile the bodies kernel once (numba caches it on disk)
-	$(BIN)/python -m jaxwater.render._cull_native  # and the renderer's variant sort
 	touch $(STAMP)
 
 demo: $(STAMP)

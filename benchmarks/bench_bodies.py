@@ -1,13 +1,10 @@
-"""Scene speed: steps/s of the paper pool with 3 and 16 bodies, beside the water-only rollout.
+"""Scene speed: steps/s of the paper pool with 3 and 16 bodies, beside the water-only rollout,
+and the XLA kernels each scene step launches.
 
-Scene steps run natively (jaxwater._native): `simulate` without records runs all its steps
-as one custom call; with records each call returns the states of many of them (the row
-"bodies recorded every step"). The row marked "JAX path" is the same scene with
-JAXWATER_NATIVE=0 (the JAX reference, ~500 XLA kernels a step).
-
+The scene step is pure JAX (`jaxwater._pipeline`): `simulate` runs it as a `lax.scan`.
 Everything in one run (ratios hold on a shared, noisy machine); medians of repeats. Target
-from issue 3: the paper pool with 3 bodies at >= 20,000 steps/s on 2 cores (400x real time
-at 50 Hz). Run: python benchmarks/bench_bodies.py  (or python benchmarks/run.py).
+(issue 18): the paper pool with 3 bodies at >= 10,000 steps/s on 2 cores in float32 (200x
+real time at 50 Hz). Run: python benchmarks/bench_bodies.py  (or python benchmarks/run.py).
 """
 
 from __future__ import annotations
@@ -21,7 +18,6 @@ import numpy as np
 from _timing import REPEATS, Steal, median_time
 
 import jaxwater as jw
-from jaxwater import _native
 from jaxwater import bodies as B
 from jaxwater import scene as S
 
@@ -53,7 +49,7 @@ def sixteen_bodies(**kw) -> S.Scene:
     """The paper pool (player, small sphere, large capsule) plus 13 more spheres."""
     extra = []
     for i in range(13):
-        x = -6.0 + (i % 5) * 3.0
+        x = -5.5 + (i % 5) * 2.5  # inside the walls (inner faces at x = -6.73 and 5.44)
         z = 3.0 + (i // 5) * 2.5
         extra.append(B.sphere(1.0, 0.5, (x, 0.9, z)))
     return S.paper_pool(body="both", extra=extra, **kw)
@@ -72,8 +68,7 @@ def kernels_per_step(scene: S.Scene, record=None, n: int = 100) -> float:
     non-trivial ops of the whole program, loops counted by their trip counts, over n steps.
     On XLA CPU each costs about a third of a microsecond however small it is, which is what
     bounds the JAX path's speed (the arithmetic is tiny); unlike steps/s it does not depend
-    on the load. The native path runs a chunk of steps as one custom call: without records
-    all n steps are one call."""
+    on the load."""
     controls = S.Controls.idle(n)
     every = n if record is None else 1  # as simulate chooses
     low = S._simulate.lower(scene, controls, scene.initial_state(), n, every, record)
@@ -120,33 +115,28 @@ def main() -> list[dict]:
             ("water only (jaxwater.rollout)", 0, 6, base, comp, None),
         ]
         pool = S.paper_pool(body="both")
-        for name, scene, native, record in [
-            ("paper pool, 3 bodies, paper mode", pool, True, None),
-            ("paper pool, 3 bodies, paper mode, JAX path", pool, False, None),
-            ("paper pool, 3 bodies, paper mode, bodies recorded every step", pool, True, "bodies"),
+        for name, scene, record in [
+            ("paper pool, 3 bodies, paper mode", pool, None),
+            ("paper pool, 3 bodies, paper mode, bodies recorded every step", pool, "bodies"),
             (
                 "paper pool, 3 bodies, paper mode, 1 substep",
                 S.paper_pool(body="both", substeps=1),
-                True,
                 None,
             ),
             (
                 "paper pool, 3 bodies, contact mode",
                 S.paper_pool(body="both", push_mode="contact"),
-                True,
                 None,
             ),
-            ("paper pool, 16 bodies, paper mode", sixteen_bodies(), True, None),
+            ("paper pool, 16 bodies, paper mode", sixteen_bodies(), None),
         ]:
             k = (
                 len(scene.bodies.push_slots)
                 if scene.push_mode == "paper"
                 else len(scene.bodies.sphere_slots)
             ) + 1
-            with _native.use_native(native):
-                jax.clear_caches()  # the switch acts when a step is traced
-                sps, c = scene_case(scene, record)
-                kern = kernels_per_step(scene, record)
+            sps, c = scene_case(scene, record)
+            kern = kernels_per_step(scene, record)
             jax.clear_caches()
             cases.append((name, scene.n_bodies, k, sps, c, kern))
     for name, n, k, sps, c, kern in cases:

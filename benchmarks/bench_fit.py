@@ -1,17 +1,19 @@
 """Fit speed: one whole-curve fit (500 steps, 2 parameters) with optimistix vs scipy.
 
 Same problem, same run: the landing test on the paper pool (31 x 41 vertices, full mesh),
-a target curve from spring 30, damping 4 plus 2 % noise, the same start and box.
-- jaxwater: optimistix Levenberg-Marquardt through the jitted rollout (forward-mode
-  Jacobian), bounded log-sigmoid parameters: optimistix's LM as it comes, with the one-pass
-  Jacobian, and as in jaxwater.fit (one-pass Jacobian, plus a stop when the Gauss-Newton
-  step can gain nothing more: `jaxwater.fit._fit.levenberg_marquardt`); also the whole
-  `jaxwater.fit.fit` (closed-form start + LM + fresh-rollout check).
+with the push at a fixed point (the rule the NumPy reference steps; the fits' default
+re-casts it, see fitting/README.md), a target curve from spring 30, damping 4 plus 2 % noise,
+the same start and box.
+- jaxwater: optimistix Levenberg-Marquardt (lineax QR) through the jitted rollout,
+  bounded log-sigmoid parameters: with optimistix's own linearisation (`jax.linearize`);
+  with the one-pass Jacobian (`jaxwater.fit._solve.one_pass_jacobian`) and tight
+  tolerances (rtol 1e-5, atol 1e-6); and as in jaxwater.fit (one-pass Jacobian, the fit's
+  tolerances, `jaxwater.fit._solve.levenberg_marquardt`); also the whole `jaxwater.fit.fit`
+  (LM + fresh-rollout check).
 - scipy: `scipy.optimize.least_squares` (trf, bounds) with 2-point finite differences on the
   NumPy rollout of `jaxwater.reference`.
 Times per fit after compile (medians), compile time, and a second process's start-to-first-
-fit time with the start-up cache on (`jaxwater.fit.enable_compilation_cache`: JAX's
-persistent compile cache plus the fit's traced programs saved with jax.export).
+fit time with JAX's persistent compilation cache on (`jaxwater.fit.enable_compilation_cache`).
 Run: python benchmarks/bench_fit.py  (or python benchmarks/run.py).
 """
 
@@ -41,7 +43,7 @@ DT = 0.02
 TRUTH = (30.0, 4.0)
 START = (12.0, 10.0)
 LO, HI = np.array([5.0, 0.5]), np.array([100.0, 30.0])
-TEST = SettlingTest(kind="landing", mass=2.0, duration=N_STEPS * DT)
+TEST = SettlingTest(kind="landing", mass=2.0, duration=N_STEPS * DT, push="fixed")
 
 
 def _target_curve():
@@ -77,7 +79,13 @@ def bench_scipy(y_target):
     return statistics.median(times), sol.x, sol.nfev + sol.njev * 2
 
 
-def bench_optimistix(y_target, fused: bool, gain_stop: bool = False):
+def bench_optimistix(y_target, fused: bool, tolerances: tuple[float, float] | None = None):
+    """LM on the curve: ``fused`` uses the one-pass Jacobian; ``tolerances`` (rtol, atol)
+    default to the fit's."""
+    import equinox as eqx
+
+    from jaxwater.fit._solve import levenberg_marquardt, one_pass_jacobian
+
     mesh = TEST.mesh()
     lo, hi = jnp.asarray(LO, jnp.float32), jnp.asarray(HI, jnp.float32)
     y_t = jnp.asarray(y_target, jnp.float32)
@@ -91,17 +99,11 @@ def bench_optimistix(y_target, fused: bool, gain_stop: bool = False):
         _, y = probe_curve(TEST, jw.WaterParams(s, d, 1.0, DT), mesh, N_STEPS)
         return (y - y_t) / scale
 
-    solver = optx.LevenbergMarquardt(rtol=1e-5, atol=1e-6)
-    if gain_stop:
-        from jaxwater.fit._fit import levenberg_marquardt
-
-        solver = levenberg_marquardt()
+    solver = levenberg_marquardt(*(tolerances or ()))
     if fused:
-        from jaxwater.fit._fit import fused_jacobian
+        res = one_pass_jacobian(res)
 
-        res = fused_jacobian(res)
-
-    @jax.jit
+    @eqx.filter_jit
     def solve(z0):
         sol = optx.least_squares(res, solver, z0, max_steps=200, throw=False)
         return theta(sol.value), sol.stats["num_steps"]
@@ -132,7 +134,7 @@ def bench_jaxwater_fit(t, y):
             w.writerow(["t", "depth"])
             w.writerows(zip(t, y))
         spec = {
-            "test": {"kind": "landing", "mass": 2.0, "duration": N_STEPS * DT},
+            "test": {"kind": "landing", "mass": 2.0, "duration": N_STEPS * DT, "push": "fixed"},
             "target": {"curve": path},
             "free": {
                 "spring": [float(LO[0]), float(HI[0])],
@@ -195,8 +197,8 @@ def bench_second_process():
 def main() -> None:
     t, y = _target_curve()
     jx_fit, jx_compile, jx_p, jx_steps = bench_optimistix(y, fused=False)
-    fu_fit, fu_compile, fu_p, fu_steps = bench_optimistix(y, fused=True)
-    gs_fit, gs_compile, gs_p, gs_steps = bench_optimistix(y, fused=True, gain_stop=True)
+    fu_fit, fu_compile, fu_p, fu_steps = bench_optimistix(y, fused=True, tolerances=(1e-5, 1e-6))
+    gs_fit, gs_compile, gs_p, gs_steps = bench_optimistix(y, fused=True)
     sp_fit, sp_p, sp_evals = bench_scipy(y)
     jf_fit, jf_compile, jf_p = bench_jaxwater_fit(t, y)
     procs = bench_second_process()
@@ -208,21 +210,22 @@ def main() -> None:
     print("| method | time per fit (s) | compile (s) | spring | damping | vs scipy |")
     print("|---|---:|---:|---:|---:|---:|")
     print(
-        f"| optimistix LM (jit, default jax.linearize), {jx_steps} steps | {jx_fit:.3f} | "
+        f"| optimistix LM (jit, optimistix's jax.linearize), fit's tolerances, {jx_steps} steps | "
+        f"{jx_fit:.3f} | "
         f"{jx_compile:.1f} | {jx_p[0]:.3f} | {jx_p[1]:.3f} | {sp_fit / jx_fit:.1f}x |"
     )
     print(
-        f"| optimistix LM, one-pass jacfwd Jacobian, optimistix's stop, {fu_steps} steps | "
+        f"| optimistix LM, one-pass jacfwd Jacobian, rtol 1e-5 atol 1e-6, {fu_steps} steps | "
         f"{fu_fit:.3f} | {fu_compile:.1f} | {fu_p[0]:.3f} | {fu_p[1]:.3f} | "
         f"{sp_fit / fu_fit:.1f}x |"
     )
     print(
-        f"| optimistix LM, one-pass Jacobian + Gauss-Newton gain stop (as in jaxwater.fit), "
+        f"| optimistix LM, one-pass Jacobian, fit's tolerances (as in jaxwater.fit), "
         f"{gs_steps} steps | {gs_fit:.3f} | {gs_compile:.1f} | {gs_p[0]:.3f} | {gs_p[1]:.3f} | "
         f"{sp_fit / gs_fit:.1f}x |"
     )
     print(
-        f"| jaxwater.fit.fit (start + LM + check) | {jf_fit:.3f} | {jf_compile:.1f} | "
+        f"| jaxwater.fit.fit (LM + check) | {jf_fit:.3f} | {jf_compile:.1f} | "
         f"{jf_p[0]:.3f} | {jf_p[1]:.3f} | {sp_fit / jf_fit:.1f}x |"
     )
     print(

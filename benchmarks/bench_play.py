@@ -106,10 +106,9 @@ def main(seconds: float = SECONDS) -> None:
         )
     print(
         "\nframe ms: one loop turn (physics + draw + swap and events); physics ms: the"
-        " compiled multi-step advance plus copying the state out; draw ms: issuing this"
-        " turn's frame up to its water pass, then the last turn's frame (stretched to the"
-        " window below scale 1) and the HUD into the window (the loop draws one frame ahead,"
-        " without glFinish); swap ms: the buffer swap, which waits for that frame's"
+        " compiled multi-step advance plus copying the state out; draw ms: issuing the"
+        " frame's passes (stretched to the window below scale 1) and the HUD into the"
+        " window (without glFinish); swap ms: the buffer swap, which waits for the frame's"
         " rasterising and copies it to the X server. Medians over the frames after"
         f" {WARM:g} s of warm-up; fps counts whole 1 s windows. CPU ms / frame: the play"
         " process's CPU time over its loop (every thread; not Xvfb's) per frame, which moves"

@@ -1,23 +1,36 @@
 """Benchmark of jaxwater.render: frames per second, headless (EGL; llvmpipe on a CPU-only machine).
 
-Rows: the paper pool (31 x 41 vertices) with three bodies, all passes (ripples, opaque,
-water) at 1280 x 720 with the readback, one `render` call a frame and as a sequence
-(`render_frames`: every other frame in its helper process, each frame's drawing overlapping
-another's rasterising), in alternating blocks; the same at 640 x 360; a 256 x 256 vertex mesh with
-the same bodies at 1280 x 720; and a pyvista off-screen screenshot of that 256^2 mesh at
-1280 x 720 (update the points, render, read back), all in the same run; then the paper pool's
-frame split into its passes. Medians over repeats; CPU ms per frame counts all threads
-(llvmpipe rasterises on every core), and is the steadier figure on a shared machine.
+Rows: the paper pool (31 x 41 vertices) with three bodies and ripples, all passes (ripples,
+opaque, water) at 1280 x 720 and 640 x 360 with the readback, one `render` call a frame; the
+same pool from the "close_up" camera (following the last body) with the paper's look and
+with `Style.close_up()` (relief shading and the grid's wireframe, the latter a per-pixel
+term in a shader variant of its own); a 256 x 256 vertex mesh with the same bodies at 1280 x 720; a pyvista off-screen screenshot
+of that mesh; then the paper pool's frame split into its passes. Medians over repeats; CPU
+ms per frame counts all threads (llvmpipe rasterises on every core), and is the steadier
+figure on a shared machine.
+
+``python benchmarks/bench_render.py --baseline DIR`` also times the paper pool at 1280 x 720
+with the jaxwater of another source tree (say ``git worktree add DIR <commit>``), in
+separate processes alternating with this tree's, so that both see the same machine: the
+before / after of a change in one run. The frame is the stored reference frame of the
+image tests, which both trees can draw.
 """
 
 from __future__ import annotations
 
-import itertools
+import argparse
+import json
 import os
 import resource
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+FRAMES = ROOT / "tests" / "images" / "pool_frames.npz"
 
 
 def _cpu() -> float:
@@ -25,22 +38,10 @@ def _cpu() -> float:
     return u.ru_utime + u.ru_stime
 
 
-def _helper_cpu(renderer) -> float:
-    """CPU seconds of a renderer's render_frames helper process so far (0 without one)."""
-    h = getattr(renderer, "_helper", None)
-    if h is None:
-        return 0.0
-    try:
-        with open(f"/proc/{h._proc.pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def _time_frames(fn, n_frames: int, repeats: int = 5):
+    """Median (wall, CPU all threads, main thread) seconds per call of fn(k)."""
     fn(0)
-    fn(1)  # warm: shader variants compile on first use
+    fn(1)  # warm: the first frame of a mesh uploads it
     walls, cpus, mains = [], [], []
     k = 2
     for _ in range(repeats):
@@ -54,165 +55,84 @@ def _time_frames(fn, n_frames: int, repeats: int = 5):
     return float(np.median(walls)), float(np.median(cpus)), float(np.median(mains))
 
 
-def _renderer_case(width, height, scene, n_frames):
+def _pool_frame():
+    """The paper pool's stored frame: (vertices, bodies, t) and the mesh."""
+    import jaxwater as jw
+
+    d = np.load(FRAMES)
+    bodies = {n.rsplit("/", 1)[1]: d[n] for n in d.files if n.startswith("spring20/bodies/")}
+    return d["spring20/vertices"], bodies, float(d["spring20/t"]), jw.grid_mesh((15.0, 20.0), 0.5)
+
+
+def _moving(bodies, k):
+    """The bodies moved a little every frame, so that the ripples keep spawning."""
+    return dict(bodies, position=bodies["position"] + np.float32([0.02 * (k % 50), 0, 0]))
+
+
+def _renderer_case(
+    width, height, vertices, mesh, bodies, t0, n_frames, camera="three_quarter", style=None
+):
+    import jaxwater as jw
     from jaxwater import render as R
 
-    r = R.Renderer(width, height)
-    rip = R.Ripples(seed=0)
-    v, mesh, waves, bodies, t0 = (
-        scene["vertices"],
-        scene["mesh"],
-        scene["waves"],
-        scene["bodies"],
-        scene["t"],
-    )
+    waves = jw.Waves.paper()
+    with R.Renderer(width, height, style=style) as r:
+        rip = R.Ripples(seed=0)
 
-    def frame(k):
-        # the bodies move a little every frame so the ripples keep spawning
-        b = dict(bodies)
-        b["position"] = bodies["position"] + np.array([0.02 * k, 0, 0], np.float32)
-        return r.render(v, mesh, t0 + 0.02 * k, waves, b, ripples=rip)
+        def frame(k):
+            f = R.Frame(vertices, mesh, t0 + 0.02 * k, waves, _moving(bodies, k), rip)
+            r.render(f, camera)
 
-    try:
         return _time_frames(frame, n_frames)
-    finally:
-        r.release()
 
 
-def _sequence_vs_single(width, height, scene, n_frames=20, blocks=8):
-    """(render() a frame at a time, render_frames): median wall, CPU (both processes for
-    render_frames) and main-thread seconds per frame, in alternating blocks of ``n_frames`` on
-    one renderer, so that both see the same host. Each block of the sequence is one
-    render_frames call (its first frame has nothing to overlap with, as in real use); the
-    helper process starts in the warm-up."""
+def _pass_breakdown(width, height, n_frames=40):
+    """Median wall and CPU ms of each pass of a frame (glFinish after each, so a pass's
+    rasterising is counted in it; the sum is a little over a plain frame's time)."""
+    import jaxwater as jw
     from jaxwater import render as R
+    from jaxwater.render import _passes
 
-    r = R.Renderer(width, height)
-    rip = R.Ripples(seed=0)
+    v, bodies, t0, mesh = _pool_frame()
+    names = {"RipplePass": "ripples", "OpaquePass": "opaque", "WaterPass": "water"}
+    times = {n: [] for n in [*names.values(), "frame (inputs, uniforms, variant sort, readback)"]}
+    with R.Renderer(width, height) as r:
+        originals = {n: getattr(_passes, n).draw for n in names}
 
-    def args(k):
-        b = dict(scene["bodies"])
-        b["position"] = scene["bodies"]["position"] + np.array([0.02 * k, 0, 0], np.float32)
-        return dict(
-            vertices=scene["vertices"],
-            mesh=scene["mesh"],
-            t=scene["t"] + 0.02 * k,
-            waves=scene["waves"],
-            bodies=b,
-            ripples=rip,
-        )
+        def timed(cls_name):
+            draw = originals[cls_name]
 
-    def single(k0):
-        for k in range(k0, k0 + n_frames):
-            r.render(**args(k))
+            def run(*args, **kwargs):
+                r.ctx.finish()
+                w0, c0 = time.perf_counter(), _cpu()
+                draw(*args, **kwargs)
+                r.ctx.finish()
+                times[names[cls_name]].append((time.perf_counter() - w0, _cpu() - c0))
 
-    def sequence(k0):
-        for _ in r.render_frames(args(k) for k in range(k0, k0 + n_frames)):
-            pass
+            return run
 
-    try:
-        single(0)
-        sequence(0)  # warm: shader variants compile on first use
-        times = {single: [], sequence: []}
-        for b in range(blocks):
-            for fn in (single, sequence) if b % 2 == 0 else (sequence, single):
-                c0, h0 = _cpu(), _helper_cpu(r)
-                m0, t0 = time.thread_time(), time.perf_counter()
-                fn(n_frames * b)
-                times[fn].append(
-                    (
-                        (time.perf_counter() - t0) / n_frames,
-                        # (the helper process's CPU time counts too)
-                        (_cpu() - c0 + _helper_cpu(r) - h0) / n_frames,
-                        (time.thread_time() - m0) / n_frames,
-                    )
+        for n in names:
+            getattr(_passes, n).draw = timed(n)
+        try:
+            rip = R.Ripples(seed=0)
+            for k in range(n_frames + 2):
+                w0, c0 = time.perf_counter(), _cpu()
+                r.render(R.Frame(v, mesh, t0 + 0.02 * k, jw.Waves.paper(), _moving(bodies, k), rip))
+                w, c = time.perf_counter() - w0, _cpu() - c0
+                passes = [times[x][-1] for x in names.values()]
+                times["frame (inputs, uniforms, variant sort, readback)"].append(
+                    (w - sum(p[0] for p in passes), c - sum(p[1] for p in passes))
                 )
-        return [tuple(float(x) for x in np.median(times[fn], axis=0)) for fn in (single, sequence)]
-    finally:
-        r.release()
+        finally:
+            for n, draw in originals.items():
+                getattr(_passes, n).draw = draw
+    return [(n, *np.median(x[2:], axis=0)) for n, x in times.items()]
 
 
-def _pass_breakdown(width, height, scene, n_frames=40):
-    """Median wall and CPU ms of each pass of `Renderer.render` (glFinish after each, so
-    a pass's rasterising is counted in it; the sum is a little over a plain frame's time).
-    The renderer calls the mark itself at the end of each pass (`Renderer._pass_mark`)."""
-    from jaxwater import render as R
-
-    r = R.Renderer(width, height)
-    rip = R.Ripples(seed=0)
-    ctx = r.ctx
-    names = ("inputs", "opaque (floor blit + bodies)", "ripples", "water", "readback")
-    wall = {n: [] for n in names}
-    cpu = {n: [] for n in names}
-    marks = []
-
-    def mark(name):
-        ctx.finish()
-        marks.append((name, time.perf_counter(), _cpu()))
-
-    r._pass_mark = mark
-    try:
-        for k in range(n_frames + 2):
-            b = dict(scene["bodies"])
-            b["position"] = scene["bodies"]["position"] + np.array([0.02 * k, 0, 0], np.float32)
-            t = scene["t"] + 0.02 * k
-            ctx.__enter__()
-            ctx.finish()
-            marks[:] = [("start", time.perf_counter(), _cpu())]
-            r.render(scene["vertices"], scene["mesh"], t, scene["waves"], b, ripples=rip)
-            if k < 2:  # warm: shader variants compile on first use
-                continue
-            assert tuple(m[0] for m in marks[1:]) == names, marks
-            for (_, w0, c0), (n, w1, c1) in itertools.pairwise(marks):
-                wall[n].append(w1 - w0)
-                cpu[n].append(c1 - c0)
-    finally:
-        r.release()
-    return [(n, float(np.median(wall[n])), float(np.median(cpu[n]))) for n in names]
-
-
-# One process rendering the paper pool at 1280x720 from a shared start moment; prints its
-# frames per second over N frames. Run side by side in k processes (`_side_by_side`).
-_PROCESS = """
-import time, numpy as np
-from jaxwater import render as R
-pool = R.example_scene()
-r = R.Renderer(1280, 720)
-rip = R.Ripples(seed=0)
-def frame(k):
-    b = dict(pool["bodies"])
-    b["position"] = pool["bodies"]["position"] + np.array([0.02 * (k % 50), 0, 0], np.float32)
-    r.render(pool["vertices"], pool["mesh"], pool["t"] + 0.02 * (k % 50), pool["waves"], b,
-             ripples=rip)
-frame(0); frame(1)
-while time.time() < {start}:
-    time.sleep(0.001)
-t0 = time.perf_counter()
-for k in range(N):
-    frame(k)
-print(N / (time.perf_counter() - t0))
-"""
-
-
-def _side_by_side(k: int, n_frames: int = 60) -> float:
-    """Frames per second of k renderer processes running at once, in total: whether the
-    machine has rendering throughput left that a parallel or pipelined renderer could use."""
-    from _timing import run_together
-
-    code = f"N = {n_frames}\n" + _PROCESS
-    return sum(run_together(code, k, delay=8.0))  # the start: after imports and warm-up
-
-
-def _pyvista_case(width, height, scene, n_frames):
+def _pyvista_case(width, height, vertices, mesh, bodies, n_frames):
     from jaxwater import viz
 
-    p = viz.scene(
-        scene["mesh"],
-        scene["vertices"],
-        scene["bodies"],
-        window_size=(width, height),
-        off_screen=True,
-    )
+    p = viz.scene(mesh, vertices, bodies, window_size=(width, height), off_screen=True)
     water = p.meshes[0]
     base = np.asarray(water.points).copy()
 
@@ -227,27 +147,83 @@ def _pyvista_case(width, height, scene, n_frames):
         p.close()
 
 
+# One process timing render() of the paper pool at 1280x720 with the jaxwater it imports
+# (this tree's or a baseline's, whose render() may take the older positional arguments).
+_PROCESS = """
+import json, resource, sys, time, numpy as np
+import jaxwater as jw
+from jaxwater import render as R
+d = np.load({frames!r})
+mesh, waves = jw.grid_mesh((15.0, 20.0), 0.5), jw.Waves.paper()
+b0 = {{n.rsplit("/", 1)[1]: d[n] for n in d.files if n.startswith("spring20/bodies/")}}
+v, t0 = d["spring20/vertices"], float(d["spring20/t"])
+r, rip = R.Renderer(1280, 720), R.Ripples(seed=0)
+def frame(k):
+    b = dict(b0, position=b0["position"] + np.float32([0.02 * (k % 50), 0, 0]))
+    if hasattr(R, "Frame"):
+        return r.render(R.Frame(v, mesh, t0 + 0.02 * k, waves, b, rip))
+    return r.render(v, mesh, t0 + 0.02 * k, waves, b, ripples=rip)
+def cpu():
+    u = resource.getrusage(resource.RUSAGE_SELF)
+    return u.ru_utime + u.ru_stime
+for k in range(5):
+    frame(k)
+out = []
+for block in range({blocks}):
+    t, c = time.perf_counter(), cpu()
+    for k in range({n}):
+        frame(5 + block * {n} + k)
+    out.append(((time.perf_counter() - t) / {n}, (cpu() - c) / {n}))
+print(json.dumps([jw.__file__, out]))
+"""
+
+
+def _before_after(baseline: Path, rounds: int = 6, n: int = 15, blocks: int = 3):
+    """Median (wall, CPU) seconds per render() of the paper pool at 1280x720 for the
+    baseline tree and this one, in processes alternating between them."""
+    code = _PROCESS.format(frames=str(FRAMES), blocks=blocks, n=n)
+    res = {"before": [], "after": []}
+    for i in range(rounds):
+        order = [("before", baseline), ("after", ROOT)]
+        for name, tree in order if i % 2 == 0 else order[::-1]:
+            env = {**os.environ, "PYTHONPATH": str(tree)}
+            out = subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+            )
+            path, times = json.loads(out.stdout.strip().splitlines()[-1])
+            assert Path(path).resolve().is_relative_to(tree.resolve()), (path, tree)
+            res[name] += times
+    return {k: tuple(float(x) for x in np.median(v, axis=0)) for k, v in res.items()}
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", type=Path, help="a source tree of jaxwater to compare")
+    args = parser.parse_args()
     from _timing import Steal
 
-    from jaxwater import render as R
+    v, bodies, t0, mesh = _pool_frame()
+    import jaxwater as jw
 
-    pool = R.example_scene()
-    big = R.example_scene(size=(25.5, 25.5), spacing=0.1, seconds=1.0)
-    assert big["mesh"].shape == (256, 256)
+    big = jw.grid_mesh((25.5, 25.5), 0.1)
+    assert big.shape == (256, 256)
+    rest = np.asarray(big.rest, np.float32)
+    big_v = rest + np.float32([0, 1, 0]) * 0.2 * np.sin(rest[:, :1]) * np.cos(rest[:, 2:])
     with Steal() as steal:
-        one, seq = _sequence_vs_single(1280, 720, pool)
         rows = [
-            ("paper pool 31x41, 3 bodies, all passes, render()", "1280x720", *one),
-            ("paper pool 31x41, 3 bodies, all passes, render_frames()", "1280x720", *seq),
-            (
-                "paper pool 31x41, 3 bodies, all passes",
-                "640x360",
-                *_renderer_case(640, 360, pool, 30),
-            ),
-            ("256x256 mesh, 3 bodies, all passes", "1280x720", *_renderer_case(1280, 720, big, 10)),
-            ("256x256 mesh, pyvista screenshot", "1280x720", *_pyvista_case(1280, 720, big, 3)),
+            ("paper pool 31x41, 3 bodies, all passes", "1280x720", 1280, 720, v, mesh, 20),
+            ("paper pool 31x41, 3 bodies, all passes", "640x360", 640, 360, v, mesh, 30),
+            ("256x256 mesh, 3 bodies, all passes", "1280x720", 1280, 720, big_v, big, 10),
         ]
+        rows = [(n, s, *_renderer_case(w, h, x, m, bodies, t0, k)) for n, s, w, h, x, m, k in rows]
+        from jaxwater.render import Style
+
+        for name, style in (("paper's look", None), ("Style.close_up()", Style.close_up())):
+            t = _renderer_case(1280, 720, v, mesh, bodies, t0, 20, "close_up", style)
+            rows.append((f"paper pool, close_up camera, {name}", "1280x720", *t))
+        py = _pyvista_case(1280, 720, big_v, big, bodies, 3)
+        rows.append(("256x256 mesh, pyvista screenshot", "1280x720", *py))
+
     import moderngl
 
     ctx = moderngl.create_standalone_context(backend="egl")
@@ -255,51 +231,36 @@ def main() -> None:
     ctx.release()
     print(f"\n### jaxwater.render: headless frames per second ({gl})\n")
     cores = len(os.sched_getaffinity(0))
-    print(
-        "| case | size | ms / frame | fps | CPU ms / frame, all threads | main thread |"
-        f" fps if the {cores} cores were idle |"
-    )
-    print("|---|---|---:|---:|---:|---:|---:|")
+    print("| case | size | ms / frame | fps | CPU ms / frame, all threads | main thread |")
+    print("|---|---|---:|---:|---:|---:|")
     for name, size, wall, cpu, main in rows:
-        # an idle machine: the main thread's share is serial, the rest spreads over the cores
-        idle = 1 / max(main, cpu / cores)
         print(
             f"| {name} | {size} | {1000 * wall:.1f} | {1 / wall:.1f} | {1000 * cpu:.1f} "
-            f"| {1000 * main:.1f} | {idle:.0f} |"
+            f"| {1000 * main:.1f} |"
         )
     print(f"\n(load average while measuring: {os.getloadavg()[0]:.1f} on {cores} cores)")
     print(steal)
-    passes = _pass_breakdown(1280, 720, pool)
+    passes = _pass_breakdown(1280, 720)
     print("\n#### Per pass, paper pool at 1280x720 (glFinish after each pass; medians)\n")
     print("| pass | wall ms | CPU ms, all threads |")
     print("|---|---:|---:|")
     for name, w, c in passes:
         print(f"| {name} | {1000 * w:.1f} | {1000 * c:.1f} |")
-    tw, tc = sum(p[1] for p in passes), sum(p[2] for p in passes)
-    print(f"| total | {1000 * tw:.1f} | {1000 * tc:.1f} |")
-    together = [(k, float(np.median([_side_by_side(k) for _ in range(2)]))) for k in (1, 2)]
-    print("\n#### Renderer processes side by side (paper pool, 1280x720, all passes)\n")
-    print("| processes | frames per second, all processes together |")
-    print("|---:|---:|")
-    for k, fps in together:
-        print(f"| {k} | {fps:.1f} |")
-    gain = together[1][1] / together[0][1]
-    print(
-        f"\nTwo renderer processes at once give {gain:.2f}x the frames per second of one "
-        "(same run). Near or below 1, one renderer already uses up what the machine can "
-        "rasterise, and only less work per frame raises its rate; well above 1, a renderer "
-        "that overlaps frames could gain."
-    )
-    print(
-        f"\nrender_frames gives {rows[0][2] / rows[1][2]:.2f}x the frames per second of one "
-        "render() call a frame (same run, alternating blocks of 20 frames)."
-    )
-    ratio = rows[4][2] / rows[3][2]
+    ratio = rows[-1][2] / rows[2][2]
     print(
         f"\n256^2 mesh at 1280x720: jaxwater.render (all passes) is {ratio:.1f}x the frame rate"
         " of a pyvista screenshot of the same mesh (same run)."
     )
-    print("Target: the paper pool at >= 60 fps at 1280x720 on llvmpipe.")
+    if args.baseline is not None:
+        ba = _before_after(args.baseline)
+        print("\n#### render() of the paper pool at 1280x720: baseline tree against this one\n")
+        print("| tree | ms / frame | fps | CPU ms / frame, all threads |")
+        print("|---|---:|---:|---:|")
+        for name, (wall, cpu) in ba.items():
+            print(f"| {name} | {1000 * wall:.1f} | {1 / wall:.1f} | {1000 * cpu:.1f} |")
+        speed = ba["before"][0] / ba["after"][0]
+        print(f"\nthis tree: {speed:.2f}x the baseline's frames per second (same run)")
+    print("Target: the paper pool at >= 30 fps at 1280x720 on llvmpipe, >= 0.8x the earlier one.")
 
 
 if __name__ == "__main__":

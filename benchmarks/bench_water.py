@@ -1,4 +1,5 @@
-"""Water solver speed: jaxwater.rollout vs the plain NumPy rule, and vs memory bandwidth.
+"""Water solver speed: jaxwater.rollout vs the plain NumPy rule, and vs memory bandwidth;
+and the wave term's cost (issue 22: at most 30 % over c = 0 at 256^2 with K = 4).
 
 Everything in one run, so the ratios hold even on a shared, noisy machine. Medians of
 repeats. Run: python benchmarks/bench_water.py  (or python benchmarks/run.py for all).
@@ -80,7 +81,72 @@ def bench_case(size, spacing, k):
     }
 
 
+def bench_wave_term(n: int = 256, k: int = 4, courant: float = 0.3, n_steps: int = 50) -> dict:
+    """Rollout steps/s with c = 0 (the paper's rule) and with the wave term, in one run,
+    interleaved so that all see the same machine load; medians and best of the repeats.
+
+    With c = 0 `rollout` scans cache-sized blocks of vertices through all steps; the wave
+    term couples neighbours, so it scans the whole mesh step by step. The row "c = 0, whole
+    mesh" is the paper's rule scanned that way too: it splits the cost into the blocking's
+    gain and the wave term's own work."""
+    from jaxwater import _water
+
+    mesh, pts, nrm, f = _case((float(n - 1), float(n - 1)), 1.0, k)
+    pushes = jw.Pushes(pts, nrm, f)
+    state = jw.WaterState.rest(mesh)
+    c = courant * mesh.spacing / 0.02
+    paper = jw.WaterParams()
+    rest = _water._rest_rows(mesh, state.displacement.dtype)
+    whole = jax.jit(
+        lambda p: _water._scan_rows(
+            p, rest, _water._to_rows(state), pushes, n_steps, 1, lambda r: None
+        )[0][1]
+    )
+    cases = {
+        "c = 0 (rollout, blocked)": lambda: jw.rollout(paper, mesh, state, pushes, n_steps)[0],
+        "c = 0, whole mesh": lambda: whole(paper),
+        "reflecting": lambda: jw.rollout(
+            jw.WaterParams(wave_speed=c), mesh, state, pushes, n_steps
+        )[0],
+        "absorbing": lambda: jw.rollout(
+            jw.WaterParams(wave_speed=c, walls="absorbing"), mesh, state, pushes, n_steps
+        )[0],
+    }
+    for fn in cases.values():
+        jax.block_until_ready(fn())  # compile
+    times = {name: [] for name in cases}
+    for _ in range(4 * REPEATS):
+        for name, fn in cases.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            times[name].append(time.perf_counter() - t0)
+    return {
+        "grid": f"{n}x{n}",
+        "K": k,
+        "courant": courant,
+        "median_s": {name: statistics.median(t) / n_steps for name, t in times.items()},
+        "best_s": {name: min(t) / n_steps for name, t in times.items()},
+    }
+
+
+def main_waves() -> dict:
+    r = bench_wave_term()
+    med, best = r["median_s"], r["best_s"]
+    base = "c = 0 (rollout, blocked)"
+    print(f"\n## Wave term ({r['grid']}, K = {r['K']}, Courant {r['courant']})\n")
+    print("| step | median ms/step | vs c = 0 | best ms/step | vs c = 0 |")
+    print("|---|---:|---:|---:|---:|")
+    for name in med:
+        print(
+            f"| {name} | {1e3 * med[name]:.3f} | {100 * (med[name] / med[base] - 1):+.0f}% | "
+            f"{1e3 * best[name]:.3f} | {100 * (best[name] / best[base] - 1):+.0f}% |",
+            flush=True,
+        )
+    return r
+
+
 def main() -> list[dict]:
+    main_waves()
     bw = memory_bandwidth()
     # Bytes a step must move at least: read and write u, v (6 floats) and read rest (3): 60 B.
     bytes_per_vertex_step = 60

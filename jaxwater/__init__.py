@@ -8,6 +8,10 @@ from importlib.metadata import PackageNotFoundError, version
 
 # First: sets jaxwater's XLA CPU default before anything starts JAX's backend (see _xla).
 from . import _xla  # noqa: F401
+from ._collider import Boxes as Boxes
+from ._collider import RayHit as RayHit
+from ._collider import raycast_down as raycast_down
+from ._collider import unity_pool as unity_pool
 from ._mesh import Mesh as Mesh
 from ._mesh import face_normals as face_normals
 from ._mesh import flipped_triangles as flipped_triangles
@@ -27,6 +31,7 @@ from ._water import step as step
 from ._waves import Waves as Waves
 from ._waves import wave_gradient as wave_gradient
 from ._waves import wave_height as wave_height
+from ._waves import wave_rate as wave_rate
 
 try:
     __version__ = version("jaxwater")

@@ -164,75 +164,35 @@ def flipped_triangles(mesh: Mesh, positions: Float[Array, "V 3"]) -> Int[Array, 
     return jnp.sum(ny <= 0.0)
 
 
-def _cell_triangle(mesh: Mesh, x, z):
-    """Rest-grid triangle containing (x, z): corner indices (3,) and barycentrics (3,)."""
-    nx, nz = mesh.shape
-    h = mesh.spacing
-    fx = jnp.clip((x - mesh.origin[0]) / h, 0.0, nx - 1 - 1e-6)
-    fz = jnp.clip((z - mesh.origin[1]) / h, 0.0, nz - 1 - 1e-6)
-    cx = jnp.clip(jnp.floor(fx).astype(jnp.int32), 0, nx - 2)
-    cz = jnp.clip(jnp.floor(fz).astype(jnp.int32), 0, nz - 2)
-    s = fx - cx  # along x, in [0, 1]
-    t = fz - cz  # along z
-    a = cx * nz + cz
-    b = a + nz
-    c = a + 1
-    d = b + 1
-    lower = s + t <= 1.0
-    # lower triangle (a, c, b): p = a + s (b - a) + t (c - a)
-    # upper triangle (b, c, d): p = d + (s - 1)(d - c) + (t - 1)(d - b)
-    idx = jnp.where(lower, jnp.stack([a, c, b]), jnp.stack([b, c, d]))
-    w = jnp.where(
-        lower,
-        jnp.stack([1.0 - s - t, t, s]),
-        jnp.stack([1.0 - t, 1.0 - s, s + t - 1.0]),
-    )
-    return idx, w
-
-
 def surface_at(
     mesh: Mesh,
     positions: Float[Array, "V 3"],
     x: Float[Array, ...],
     z: Float[Array, ...],
-    iterations: int = 3,
+    window: int = 3,
 ) -> tuple[Float[Array, ...], Float[Array, "... 3"]]:
-    """Height and unit normal of the deformed surface straight below/above (x, z).
-
-    This is the paper's ray cast straight down onto the deformed mesh collider. Vertices may
-    also move sideways, so the triangle under (x, z) is found by a few fixed-point steps on
-    the rest parametrisation: (x, z) = rest_xz(s) + displacement_xz(s). Points outside the
-    pool are clamped to its edge.
+    """Height and unit face normal of the deformed surface straight below (x, z), seen from
+    above: an exact ray cast straight down (`jaxwater._collider.raycast_down`), the first
+    front-facing triangle it hits.
 
     Args:
         mesh: the grid.
         positions: (V, 3) deformed vertex positions (rest + displacement, plus waves if any).
         x, z: query coordinates, any matching shape (world units).
-        iterations: fixed-point steps for sideways displacement (0 = rest parametrisation).
+        window: half-width in cells of the triangles searched around each query's rest cell;
+            exact while every vertex has moved sideways by less than window * spacing.
 
     Returns:
-        (height, normal): height with the shape of x, normal with a trailing axis of 3.
+        (height, normal): height with the shape of x (NaN where the ray hits nothing: off
+        the grid, or only inverted triangles there), normal with a trailing axis of 3.
     """
+    from ._collider import raycast_down
+
     x = jnp.asarray(x, dtype=positions.dtype)
     z = jnp.asarray(z, dtype=positions.dtype)
     shape = jnp.broadcast_shapes(x.shape, z.shape)
     xf = jnp.broadcast_to(x, shape).ravel()
     zf = jnp.broadcast_to(z, shape).ravel()
-    disp = positions - mesh.rest
-
-    def query(xq, zq):
-        u, v = xq, zq
-        for _ in range(iterations):
-            idx, w = _cell_triangle(mesh, u, v)
-            dxz = w @ disp[idx][:, jnp.array([0, 2])]
-            u, v = xq - dxz[0], zq - dxz[1]
-        idx, w = _cell_triangle(mesh, u, v)
-        p = positions[idx]
-        height = w @ p[:, 1]
-        n = jnp.cross(p[1] - p[0], p[2] - p[0])
-        n = n / jnp.maximum(jnp.linalg.norm(n), 1e-12)
-        n = jnp.where(n[1] < 0, -n, n)  # an inverted triangle still reports "up"
-        return height, n
-
-    h, n = jax.vmap(query)(xf, zf)
-    return h.reshape(shape), n.reshape(shape + (3,))
+    hit = raycast_down(mesh, positions, xf, zf, jnp.full_like(xf, 1e6), window=window)
+    h = jnp.where(hit.hit, hit.point[:, 1], jnp.nan)
+    return h.reshape(shape), hit.normal.reshape(shape + (3,))

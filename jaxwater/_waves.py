@@ -16,7 +16,7 @@ from jaxtyping import Array, Float
 
 from ._mesh import float_dtype
 
-__all__ = ["Waves", "wave_gradient", "wave_height"]
+__all__ = ["Waves", "wave_gradient", "wave_height", "wave_height_np", "wave_rate"]
 
 MAX_WAVES = 8  # the shader's uniform arrays hold this many components
 
@@ -106,3 +106,27 @@ def wave_gradient(waves: Waves, x, z, t) -> tuple[Float[Array, ...], Float[Array
     z = jnp.asarray(z)[..., None]
     c = waves.amplitude * jnp.cos(waves.kx * x + waves.kz * z + waves.omega * t + waves.phase)
     return jnp.sum(c * waves.kx, axis=-1), jnp.sum(c * waves.kz, axis=-1)
+
+
+def wave_rate(waves: Waves, x, z, t) -> Float[Array, ...]:
+    """dh/dt of `wave_height` at (x, z), time t (world units per second): how fast the
+    surface rises there (the collider's surface velocity)."""
+    x = jnp.asarray(x)[..., None]
+    z = jnp.asarray(z)[..., None]
+    c = waves.amplitude * jnp.cos(waves.kx * x + waves.kz * z + waves.omega * t + waves.phase)
+    return jnp.sum(c * waves.omega, axis=-1)
+
+
+def wave_height_np(arrays: dict, x, z, t: float) -> np.ndarray:
+    """sum_j A_j sin(kx_j x + kz_j z + omega_j t + phase_j) at world (x, z), float64, NumPy.
+
+    The NumPy twin of `wave_height` (the shader has the GLSL one), for the few heights the
+    renderer and `jaxwater.viz` need on the host. ``arrays``: `Waves.as_arrays()`.
+    """
+    x = np.asarray(x, np.float64)
+    if not arrays or not len(arrays["amplitude"]):
+        return np.zeros_like(x)
+    z = np.asarray(z, np.float64)
+    a = {k: np.asarray(v, np.float64) for k, v in arrays.items()}
+    arg = x[..., None] * a["kx"] + z[..., None] * a["kz"] + (a["omega"] * t + a["phase"])
+    return (a["amplitude"] * np.sin(arg)).sum(-1)

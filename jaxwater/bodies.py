@@ -1,20 +1,14 @@
-"""Rigid bodies that ride and press the water: shapes, state, the mesh collider, contacts.
+"""Rigid bodies that ride and press the water: shapes, constants, state and the contact solver.
 
-Physics module (no rendering imports), owned by the bodies/scene work (issue 3). The scene
-loop that calls these pieces every step is `jaxwater.scene`; this file holds what one body
-is and the per-substep rigid-body physics, all vectorised over bodies (arrays of shape (N, ...)).
+Physics module (no rendering imports), below `jaxwater._pipeline` and `jaxwater.scene`, which
+call these pieces every step; everything is vectorised over bodies (arrays of shape (N, ...)).
 
-How a body meets the water (the mesh collider, rebuilt every step as in the paper):
-every body is covered by P *contact spheres* (a sphere: itself; a capsule: 5 spheres along
-its segment; a box: 8 spheres inset at its corners). Each contact sphere is tested against
-the deformed triangle mesh (rest + displacement + wave height at the current time): the
-triangle straight below the centre gives a tangent plane, the foot of the centre on that
-plane is cast down again, and the plane of the triangle found there gives the signed
-distance and the normal (exact on any planar patch; two casts follow the bowl under a
-heavy body). Bodies meet each other through the same contact spheres (sphere-sphere tests).
-Contacts are solved with sequential impulses (restitution, Coulomb friction) and a
-position-only correction of the penetration, which keeps a resting body still (no jitter,
-no sinking).
+Every body is covered by P *contact spheres* (a sphere: itself; a capsule: 5 spheres along
+its segment; a box: 8 spheres inset at its corners). The colliders they meet (the deformed
+water mesh, the pool's walls and floor) are in `jaxwater._collider`; bodies meet each other
+through the same contact spheres (sphere-sphere tests). Contacts are solved with sequential
+impulses (restitution, Coulomb friction) in `solve_velocities`; the scene adds a
+position-only correction of the penetration, which keeps a resting body still.
 """
 
 from __future__ import annotations
@@ -27,12 +21,11 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 from jaxtyping import Array, Bool, Float, Int
 
-from ._mesh import Mesh, float_dtype
+from ._kinds import BOX, CAPSULE, PINK, PURPLE, SPHERE
 from ._mesh import _check_positive_finite as _positive
-from ._waves import Waves, wave_gradient, wave_height
+from ._mesh import float_dtype
 
 __all__ = [
     "BOX",
@@ -49,17 +42,12 @@ __all__ = [
     "make_bodies",
     "quat_rotate",
     "sphere",
-    "surface_query",
 ]
 
-SPHERE, CAPSULE, BOX = 0, 1, 2
 KINDS = {"sphere": SPHERE, "capsule": CAPSULE, "box": BOX}
 # Contact spheres per shape (a capsule's 5 spheres along a segment of half-length L leave a
 # dip of at most r - sqrt(r^2 - (L/4)^2) between them; a box's 8 sit in its corners).
 _N_SPHERES = {SPHERE: 1, CAPSULE: 5, BOX: 8}
-_ONE_HOT_MAX = 512  # contacts x bodies up to which the solver uses one-hot sums
-PURPLE = (0.45, 0.20, 0.75)  # the paper's player
-PINK = (0.95, 0.45, 0.70)  # the paper's pushed bodies
 
 
 # ----------------------------------------------------------------------------- specs
@@ -395,284 +383,6 @@ def world_inverse_inertia(bodies: Bodies, q) -> Float[Array, "N 3 3"]:
     )
 
 
-# ----------------------------------------------------------------------------- the collider
-
-
-def _locate(mesh: Mesh, x, z):
-    """Rest-grid triangle under flat (M,) points: corner indices (M, 3), barycentrics (M, 3).
-
-    The same split as `grid_mesh` (lower (a, c, b), upper (b, c, d)); outside points clamp
-    to the edge cells. Written with plain array ops (no vmap) to keep compiled code small.
-    """
-    nx, nz = mesh.shape
-    hs = mesh.spacing
-    fx = jnp.clip((x - mesh.origin[0]) / hs, 0.0, nx - 1 - 1e-6)
-    fz = jnp.clip((z - mesh.origin[1]) / hs, 0.0, nz - 1 - 1e-6)
-    cx = jnp.clip(jnp.floor(fx), 0, nx - 2)
-    cz = jnp.clip(jnp.floor(fz), 0, nz - 2)
-    s, t = fx - cx, fz - cz
-    a = cx.astype(jnp.int32) * nz + cz.astype(jnp.int32)
-    lower = s + t <= 1.0
-    one = jnp.ones_like(s)
-    # lower (a, c, b): weights (1 - s - t, t, s); upper (b, c, d): (1 - t, 1 - s, s + t - 1)
-    i0 = jnp.where(lower, a, a + nz)
-    i2 = jnp.where(lower, a + nz, a + nz + 1)
-    idx = jnp.stack([i0, a + 1, i2], axis=-1)
-    w = jnp.where(
-        lower[:, None],
-        jnp.stack([one - s - t, t, s], axis=-1),
-        jnp.stack([one - t, one - s, s + t - one], axis=-1),
-    )
-    return idx, w
-
-
-def surface_query(mesh: Mesh, pos_rows, vel_rows, waves: Waves, t, x, z, iterations: int = 2):
-    """The deformed water surface straight below (x, z): the paper's ray cast on the collider.
-
-    Args:
-        mesh: the grid.
-        pos_rows: (px, py, pz) deformed vertex positions rest + displacement, each (V,).
-        vel_rows: (vx, vy, vz) vertex velocities, each (V,).
-        waves: `Waves` added to the height (the collider is mesh + waves).
-        t: time in seconds.
-        x, z: query coordinates, same shape (world units).
-        iterations: fixed-point steps that follow sideways vertex displacement.
-
-    Returns:
-        dict with ``height`` (mesh + waves), ``normal`` (..., 3) of that surface,
-        ``velocity`` (..., 3) of the surface point (vertex velocity + wave dh/dt),
-        ``mesh_height`` and ``mesh_normal`` (without the waves: where the Eq. 1 pushes go),
-        and ``inside`` (bool: the point lies over the pool).
-    """
-    px, py, pz = pos_rows
-    x0, x1, z0, z1 = mesh.bounds
-    inside = (x >= x0) & (x <= x1) & (z >= z0) & (z <= z1)
-    xf, zf = x.ravel(), z.ravel()
-    u, v = xf, zf
-    if iterations:
-        rx, rz = mesh.rest[:, 0].astype(px.dtype), mesh.rest[:, 2].astype(px.dtype)
-        dxr, dzr = px - rx, pz - rz
-    for _ in range(iterations):
-        idx, w = _locate(mesh, u, v)
-        u = xf - jnp.sum(w * dxr[idx], -1)
-        v = zf - jnp.sum(w * dzr[idx], -1)
-    idx, w = _locate(mesh, u, v)
-    shp = x.shape
-    p = jnp.stack([px[idx], py[idx], pz[idx]], axis=-1)  # (M, 3 corners, 3)
-    n = jnp.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    n = jnp.where(n[:, 1:2] < 0, -n, n)  # an inverted triangle still reports "up"
-    n = n / safe_norm(n)
-    # Height of the triangle's plane at (x, z) (exact where the triangle covers (x, z)).
-    ny = jnp.maximum(n[:, 1], 1e-3)
-    hm = p[:, 0, 1] - (n[:, 0] * (xf - p[:, 0, 0]) + n[:, 2] * (zf - p[:, 0, 2])) / ny
-    vel = jnp.stack([jnp.sum(w * vr[idx], -1) for vr in vel_rows], axis=-1)
-    # Waves: heights add; slopes add (normal of y = h_mesh + h_wave).
-    hw = wave_height(waves, xf, zf, t)
-    gx, gz = wave_gradient(waves, xf, zf, t)
-    dhdt = jnp.sum(
-        waves.amplitude
-        * waves.omega
-        * jnp.cos(waves.kx * xf[:, None] + waves.kz * zf[:, None] + waves.omega * t + waves.phase),
-        axis=-1,
-    )
-    sx = -n[:, 0] / ny + gx
-    sz = -n[:, 2] / ny + gz
-    nw = jnp.stack([-sx, jnp.ones_like(sx), -sz], axis=-1)
-    nw = nw / safe_norm(nw)
-    vel = vel + jnp.stack([jnp.zeros_like(dhdt), dhdt, jnp.zeros_like(dhdt)], axis=-1)
-    # The push normal: vertex normals (central differences) interpolated over the triangle.
-    # A face normal would tilt at a vertex (the grid's diagonals are all one way) and make a
-    # body resting on a vertex push itself sideways and drift.
-    nxg, nzg = mesh.shape
-    ix, iz = idx // nzg, idx % nzg
-
-    def at(i, j):
-        k = jnp.clip(i, 0, nxg - 1) * nzg + jnp.clip(j, 0, nzg - 1)
-        return jnp.stack([px[k], py[k], pz[k]], axis=-1)
-
-    tx = at(ix + 1, iz) - at(ix - 1, iz)
-    tz = at(ix, iz + 1) - at(ix, iz - 1)
-    vn = jnp.cross(tz, tx)
-    vn = vn / safe_norm(vn)
-    sn = jnp.sum(w[..., None] * vn, axis=1)
-    sn = jnp.where(sn[:, 1:2] < 0, -sn, sn)
-    sn = sn / safe_norm(sn)
-    return {
-        "height": (hm + hw).reshape(shp),
-        "normal": nw.reshape(shp + (3,)),
-        "velocity": vel.reshape(shp + (3,)),
-        "mesh_height": hm.reshape(shp),
-        "mesh_normal": sn.reshape(shp + (3,)),
-        "inside": inside,
-    }
-
-
-def _closest_point_soa(p, a, b, c):
-    """`closest_point_triangle` on component tuples: p, a, b, c are (x, y, z) tuples of
-    broadcastable arrays. Returns (point, barycentrics) as 3-tuples. The divisions are done
-    as one op (each separate division would be its own kernel on XLA CPU)."""
-
-    def sub(x, y):
-        return tuple(xi - yi for xi, yi in zip(x, y, strict=True))
-
-    def dot(x, y):
-        return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
-
-    ab, ac, ap = sub(b, a), sub(c, a), sub(p, a)
-    d1, d2 = dot(ab, ap), dot(ac, ap)
-    bp = sub(p, b)
-    d3, d4 = dot(ab, bp), dot(ac, bp)
-    cp = sub(p, c)
-    d5, d6 = dot(ab, cp), dot(ac, cp)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-    den = va + vb + vc
-    num = jnp.stack([vb, vc, d4 - d3, d2, d1])
-    dd = jnp.stack([den, den, (d4 - d3) + (d5 - d6), d2 - d6, d1 - d3])
-    qt = num / jnp.where(jnp.abs(dd) > 1e-20, dd, 1.0)
-    v_in, w_in, t_bc, t_ac, t_ab = qt[0], qt[1], qt[2], qt[3], qt[4]
-    one, zero = jnp.ones_like(d1), jnp.zeros_like(d1)
-    # Interior (the default), then edges, then vertices override where they apply.
-    regions = [
-        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), (zero, one - t_bc, t_bc)),
-        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), (one - t_ac, zero, t_ac)),
-        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), (one - t_ab, t_ab, zero)),
-        ((d6 >= 0) & (d5 <= d6), (zero, zero, one)),
-        ((d3 >= 0) & (d4 <= d3), (zero, one, zero)),
-        ((d1 <= 0) & (d2 <= 0), (one, zero, zero)),
-    ]
-    bary = [one - v_in - w_in, v_in, w_in]
-    for cond, vals in regions:
-        bary = [jnp.where(cond, vk, bk) for vk, bk in zip(vals, bary, strict=True)]
-    point = tuple(bary[0] * a[k] + bary[1] * b[k] + bary[2] * c[k] for k in range(3))
-    return point, tuple(bary)
-
-
-def closest_point_triangle(p, a, b, c):
-    """Closest point to p on triangles (a, b, c), all (..., 3) (Ericson, Real-Time Collision
-    Detection 5.1.5, branch-free). Returns (point (..., 3), barycentrics (..., 3))."""
-
-    def comps(x):
-        return tuple(x[..., k] for k in range(3))
-
-    point, bary = _closest_point_soa(comps(p), comps(a), comps(b), comps(c))
-    shape = jnp.broadcast_shapes(p.shape, a.shape, b.shape, c.shape)
-    point = jnp.stack([jnp.broadcast_to(x, shape[:-1]) for x in point], -1)
-    bary = jnp.stack([jnp.broadcast_to(x, shape[:-1]) for x in bary], -1)
-    return point, bary
-
-
-def sphere_mesh_contact(mesh, pos_rows, vel_rows, waves, t, c, r):
-    """Contact of spheres (centres c (M, 3), radii r (M,)) with the deformed triangle mesh.
-
-    The collider is the mesh itself with the wave height added at every vertex (what the
-    shader draws). The triangle straight below the centre gives a tangent plane; the 3 x 3
-    cells around the centre's foot on that plane are searched for the closest point on any
-    of their 18 triangles (exact closest-point tests). A centre under the surface counts as
-    penetrating by r + its distance.
-
-    Returns a dict: pen (M,) (> 0: overlap), normal (M, 3) (out of the water), point (M, 3)
-    (closest surface point), velocity (M, 3) of that surface point, mesh_point and
-    mesh_normal (the same point and the triangle normal without waves: where Eq. 1 pushes)
-    and inside (M,) (the centre is over the pool).
-
-    Component-major inside (each coordinate a (M, 18) array over the candidate triangles):
-    the triangles' corners are static slices of the gathered 4 x 4 block, and the best
-    triangle's values are picked with one one-hot sum over the minor axis, which XLA CPU
-    fuses (a take_along_axis per value was a kernel launch each).
-    """
-    nx, nz = mesh.shape
-    ft = c.dtype
-    m = c.shape[0]
-    s1 = surface_query(mesh, pos_rows, vel_rows, waves, t, c[:, 0], c[:, 2], iterations=1)
-    d1 = (c[:, 1] - s1["height"]) * s1["normal"][:, 1]
-    foot = c - d1[:, None] * s1["normal"]
-    hs = mesh.spacing
-    cx = jnp.clip(jnp.floor((foot[:, 0] - mesh.origin[0]) / hs), 0, nx - 2).astype(jnp.int32)
-    cz = jnp.clip(jnp.floor((foot[:, 2] - mesh.origin[1]) / hs), 0, nz - 2).astype(jnp.int32)
-    # The 4 x 4 vertex block around the foot's cell (shifted to stay on the grid).
-    bx = jnp.clip(cx - 1, 0, nx - 4)
-    bz = jnp.clip(cz - 1, 0, nz - 4)
-    off = np.arange(4, dtype=np.int32)
-    vid = (bx[:, None, None] + off[None, :, None]) * nz + (bz[:, None, None] + off[None, None, :])
-    # Block vertex (i, j) sits at x offset i, z offset j: (M, 4, 4) per quantity.
-    px, py, pz = (a[vid] for a in pos_rows)
-    vx, vy, vz = (a[vid] for a in vel_rows)
-    hw = wave_height(waves, px, pz, t)
-    dhdt = jnp.sum(
-        waves.amplitude
-        * waves.omega
-        * jnp.cos(
-            waves.kx * px[..., None] + waves.kz * pz[..., None] + waves.omega * t + waves.phase
-        ),
-        axis=-1,
-    )
-    # Per vertex: position with waves (3), velocity with dh/dt (3), wave height (1).
-    feat = jnp.stack([px, py + hw, pz, vx, vy + dhdt, vz, hw], -1)
-    # The 18 triangles of the 3 x 3 cells, in `grid_mesh`'s order (cell (i, j), then lower
-    # (a, c, b) and upper (b, c, d) with a = (i, j), b = (i + 1, j), c = (i, j + 1)).
-    ca_, cb_ = feat[:, :3, :3], feat[:, 1:, :3]
-    cc_, cd_ = feat[:, :3, 1:], feat[:, 1:, 1:]
-    corners = jnp.stack(
-        [jnp.stack([ca_, cb_], 3), jnp.stack([cc_, cc_], 3), jnp.stack([cb_, cd_], 3)]
-    ).reshape(3, m, 18, 7)
-    ta, tb, tc = (tuple(corners[k, ..., i] for i in range(7)) for k in range(3))
-    cc = tuple(c[:, k : k + 1] for k in range(3))  # (M, 1) each
-    cp, bary = _closest_point_soa(cc, ta[:3], tb[:3], tc[:3])  # (M, 18) each
-    diff_all = tuple(cc[k] - cp[k] for k in range(3))
-    d2 = diff_all[0] ** 2 + diff_all[1] ** 2 + diff_all[2] ** 2
-    best = jnp.argmin(d2, axis=1)
-    onehot = (jnp.arange(18, dtype=best.dtype)[None] == best[:, None]).astype(ft)
-    # Face normal of every candidate (picked below), flipped up, unit.
-    e1 = tuple(tb[k] - ta[k] for k in range(3))
-    e2 = tuple(tc[k] - ta[k] for k in range(3))
-    fn = [
-        e1[1] * e2[2] - e1[2] * e2[1],
-        e1[2] * e2[0] - e1[0] * e2[2],
-        e1[0] * e2[1] - e1[1] * e2[0],
-    ]
-    flip = fn[1] < 0
-    fn = [jnp.where(flip, -x, x) for x in fn]
-    fn_len = jnp.sqrt(jnp.maximum(fn[0] ** 2 + fn[1] ** 2 + fn[2] ** 2, 1e-24))
-    # A sphere in a bowl touches a ring of triangles: average their directions, weighted by
-    # their overlap, so the contact normal is the bowl's (not one side's: that would jitter).
-    dk = jnp.sqrt(jnp.maximum(d2, 1e-18))
-    wk = jnp.maximum(r[:, None] - dk, 0.0) / dk
-    # Surface velocity and wave height at each candidate's closest point (barycentric).
-    cvel = [bary[0] * ta[k] + bary[1] * tb[k] + bary[2] * tc[k] for k in range(3, 7)]
-    picked = jnp.sum(
-        jnp.stack(
-            [onehot * x for x in (*cp, *(f / fn_len for f in fn), *cvel)]
-            + [wk * x for x in diff_all]
-        ),
-        -1,
-    )  # (13, M): point (3), face normal (3), velocity (3), wave height (1), bowl sum (3)
-    cp_b = picked[0:3].T
-    fnb = picked[3:6].T
-    vel = picked[6:9].T
-    w_at = picked[9]
-    avg = picked[10:13].T
-    diff = c - cp_b
-    dist = jnp.sqrt(jnp.maximum(jnp.sum(diff * diff, -1), 1e-18))
-    below = c[:, 1] < s1["height"]
-    avg_len = safe_norm(avg)
-    single = diff / dist[:, None]
-    normal = jnp.where(avg_len > 1e-9, avg / jnp.maximum(avg_len, 1e-12), single)
-    normal = jnp.where((below | (dist < 1e-6))[:, None], fnb, normal)
-    pen = jnp.where(below, r + dist, r - dist)
-    mesh_point = cp_b - jnp.stack([jnp.zeros_like(w_at), w_at, jnp.zeros_like(w_at)], -1)
-    return {
-        "pen": pen,
-        "normal": normal,
-        "point": cp_b,
-        "velocity": vel,
-        "mesh_point": mesh_point,
-        "mesh_normal": s1["mesh_normal"],
-        "inside": s1["inside"],
-    }
-
-
 # ----------------------------------------------------------------------------- the solver
 
 
@@ -682,46 +392,33 @@ def matvec(m, v):
     return jnp.sum(m * v[..., None, :], -1)
 
 
-def _k_eff(inv_m, inv_i, r, n):
-    """Effective inverse mass along n at lever arm r: 1/m + (r x n) . I^-1 (r x n)."""
-    rn = jnp.cross(r, n)
-    return inv_m + jnp.sum(rn * matvec(inv_i, rn), -1)
-
-
-def _dot3(x, y):
-    """Dot product over the leading (component) axis of (3, ...) arrays, elementwise."""
-    return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
-
-
-def _cross3(x, y):
-    """Cross product over the leading (component) axis of (3, ...) arrays."""
-    return jnp.stack(
-        [x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]]
+def _tangents(n):
+    """Two unit tangents (C, 3) each, orthogonal to the unit normals n (C, 3) and each other."""
+    # Cross with the axis least aligned with n (a fixed, smooth choice per region).
+    ax = jnp.where(
+        jnp.abs(n[:, 1:2]) < 0.9,
+        jnp.asarray([0.0, 1.0, 0.0], n.dtype),
+        jnp.asarray([1.0, 0.0, 0.0], n.dtype),
     )
-
-
-def _mat3(m, x):
-    """(3, 3, C) matrices times (3, C) vectors, written out (no small dots, no reductions)."""
-    return m[:, 0] * x[0] + m[:, 1] * x[1] + m[:, 2] * x[2]
+    t1 = jnp.cross(ax, n)
+    t1 = t1 / safe_norm(t1)
+    return t1, jnp.cross(n, t1)
 
 
 def solve_velocities(v, w, inv_m, inv_i, contacts: dict, iterations: int):
     """Impulses on a flat list of C contacts: restitution and Coulomb friction.
 
-    Projected Jacobi with mass splitting: every iteration computes all contacts' impulse
-    changes at once and scales each by 1 / (number of active contacts of the busier body),
-    so several contacts on one body (a box's corners, the player touching two spheres of a
-    capsule) do not over-correct. Equal and opposite impulses conserve momentum exactly.
-    A body index of N (one past the last) is the static world (the water or the floor):
-    it has no mass and moves with the given surface velocity.
-
-    Written for XLA CPU, where every unfused op costs about a third of a microsecond: the
-    static body indices become constant one-hot matrices, so gathering body velocities to
-    contacts and summing impulses back onto bodies are multiply-reduce ops that fuse with
-    their neighbours (scatters never fuse); vectors are component-major (3, C) so those
-    reductions run over the minor axis; the sweeps are unrolled (no loop). That work grows
-    as contacts x bodies, so above _ONE_HOT_MAX the gather/scatter loop is used instead
-    (measured: 18 contacts x 3 bodies ~2x faster one-hot, 200 x 16 ~3.6x slower).
+    Projected Jacobi with mass splitting, on the contacts' Jacobian rows: every contact has
+    three rows (its normal and two tangents) against the six velocities (linear, angular) of
+    each of its two bodies. A sweep gathers the bodies' velocities to the contacts, projects
+    every contact's impulse change at once (normal impulses >= 0, tangential ones inside the
+    friction cone mu * normal) and scatters the changes back onto the bodies: a few large
+    operations whose work grows with the contacts, not contacts x bodies. Each change is
+    scaled by 1 / (number of active contacts of the busier body), so several contacts on one
+    body (a box's corners, the player touching two spheres of a capsule) do not over-correct.
+    Equal and opposite impulses conserve momentum exactly. A body index of N (one past the
+    last) is the static world (the water, a wall, the floor): it has no mass and moves with
+    the given surface velocity. `jaxwater.reference.solve_contacts` is the plain rule.
 
     Args:
         v, w: (N, 3) linear and angular velocities; inv_m: (N,); inv_i: (N, 3, 3) world frame.
@@ -737,123 +434,47 @@ def solve_velocities(v, w, inv_m, inv_i, contacts: dict, iterations: int):
     n_b = v.shape[0]
     ft = v.dtype
     a, b = np.asarray(contacts["a"]), np.asarray(contacts["b"])
-    if a.size * n_b > _ONE_HOT_MAX:
-        return _solve_scatter(v, w, inv_m, inv_i, contacts, iterations)
-    bodies_idx = np.arange(n_b)[:, None]
-    # One-hot (N, C); the world (index N) has no row, so it gathers zero and receives nothing.
-    oa_np = (a[None, :] == bodies_idx).astype(np.float32)
-    ob_np = (b[None, :] == bodies_idx).astype(np.float32)
-    oa, ob = jnp.asarray(oa_np, ft), jnp.asarray(ob_np, ft)
-    oab = jnp.asarray(oa_np - ob_np, ft)
-    ga, gb = jnp.asarray(oa_np.T, ft), jnp.asarray(ob_np.T, ft)  # (C, N) for gathers
-
-    def gather(m, x):  # (C, N) one-hot, (k, N) -> (k, C)
-        return jnp.sum(m[None] * x[:, None, :], -1)
-
-    ra, rb, n = contacts["ra"].T, contacts["rb"].T, contacts["n"].T  # (3, C)
-    vs = contacts["vs"].T
-    on = contacts["on"]
-    im_a = gather(ga, inv_m[None])[0]
-    im_b = gather(gb, inv_m[None])[0]
-    ii_flat = inv_i.reshape(n_b, 9).T  # (9, N)
-    ii_a = gather(ga, ii_flat).reshape(3, 3, -1)
-    ii_b = gather(gb, ii_flat).reshape(3, 3, -1)
-    ii_t = inv_i.reshape(n_b, 9).T.reshape(3, 3, n_b)
-
-    def k_eff(d):
-        rna, rnb = _cross3(ra, d), _cross3(rb, d)
-        return im_a + _dot3(rna, _mat3(ii_a, rna)) + im_b + _dot3(rnb, _mat3(ii_b, rnb))
-
-    # Contacts that are off (or touch only frozen bodies) get a dummy 1 to avoid 0 / 0.
-    kn = k_eff(n)
-    on = on & (kn > 1e-12)
-    onf = on.astype(ft)
-    kn = jnp.where(on, kn, 1.0)
-    count = jnp.sum((oa + ob) * onf[None], -1)  # (N,) active contacts per body
-    ca, cb = gather(ga, count[None])[0], gather(gb, count[None])[0]
-    busy = jnp.where(jnp.asarray(b == n_b), ca, jnp.maximum(ca, cb))
-    split = onf / jnp.maximum(busy, 1.0)
-    target, mu = contacts["target"], contacts["mu"]
-
-    def sweep(_, carry):
-        vv, ww, lam, lam_t = carry
-        vb2 = jnp.concatenate([vv, ww])
-        vba, vbb = gather(ga, vb2), gather(gb, vb2)
-        vrel = (vba[:3] + _cross3(vba[3:], ra)) - (vbb[:3] + _cross3(vbb[3:], rb)) - vs
-        vn = _dot3(vrel, n)
-        new = jnp.maximum(lam + split * (target - vn) / kn, 0.0) * onf
-        vt = vrel - vn[None] * n
-        vt_len = jnp.sqrt(jnp.maximum(_dot3(vt, vt), 1e-24))
-        tdir = vt / jnp.maximum(vt_len, 1e-9)[None]
-        kt = jnp.where(on, jnp.maximum(k_eff(tdir), 1e-12), 1.0)
-        jt = lam_t - (split * vt_len / kt)[None] * tdir
-        jt_len = jnp.sqrt(jnp.maximum(_dot3(jt, jt), 1e-24))
-        cap = mu * new
-        jt = jt * (jnp.minimum(1.0, cap / jnp.maximum(jt_len, 1e-12)) * onf)[None]
-        j = (new - lam)[None] * n + (jt - lam_t)
-        # Impulses onto bodies: + j at a, - j at b (one-hot sums over the contacts).
-        dv = jnp.sum(oab[None] * j[:, None, :], -1)
-        dl = jnp.sum(
-            oa[None] * _cross3(ra, j)[:, None, :] - ob[None] * _cross3(rb, j)[:, None, :], -1
-        )
-        return vv + inv_m[None] * dv, ww + _mat3(ii_t, dl), new, jt
-
-    carry = (v.T, w.T, jnp.zeros(a.shape, ft), jnp.zeros((3,) + a.shape, ft))  # (3, N) ...
-    for i in range(iterations):  # unrolled: measured ~2x faster than a fori_loop here
-        carry = sweep(i, carry)
-    vv, ww, lam, _ = carry
-    return vv.T, ww.T, lam
-
-
-def _solve_scatter(v, w, inv_m, inv_i, contacts: dict, iterations: int):
-    """`solve_velocities` with gathers and scatters: faster than one-hot sums for many
-    contacts and bodies (the one-hot work grows as contacts x bodies)."""
-    n_b = v.shape[0]
-    ft = v.dtype
-    a, b = jnp.asarray(contacts["a"]), jnp.asarray(contacts["b"])
-    ra, rb, n = contacts["ra"], contacts["rb"], contacts["n"]
-    on = contacts["on"]
-    # The world is an extra row with zero inverse mass and zero velocity.
+    c = a.size
+    body = jnp.asarray(b < n_b, ft)[:, None, None]  # the world side has no rows
+    # padded with the world (index N): no mass, no velocity
     im = jnp.concatenate([inv_m, jnp.zeros((1,), ft)])
     ii = jnp.concatenate([inv_i, jnp.zeros((1, 3, 3), ft)])
-    # Contacts that are off (or touch only frozen bodies) get a dummy 1 to avoid 0 / 0.
-    kn = _k_eff(im[a], ii[a], ra, n) + _k_eff(im[b], ii[b], rb, n)
-    on = on & (kn > 1e-12)
+    n = contacts["n"]
+    t1, t2 = _tangents(n)
+    dirs = jnp.stack([n, t1, t2], 1)  # (C, 3 rows, 3)
+    ja = jnp.concatenate([dirs, jnp.cross(contacts["ra"][:, None, :], dirs)], -1)  # (C, 3, 6)
+    jb = jnp.concatenate([dirs, jnp.cross(contacts["rb"][:, None, :], dirs)], -1) * body
+
+    def inv_mass_rows(jr, idx):  # M^-1 J^T of one side, row by row: (C, 3, 6)
+        lin = jr[..., :3] * im[idx][:, None, None]
+        ang = jnp.sum(ii[idx][:, None, :, :] * jr[..., None, 3:], -1)
+        return jnp.concatenate([lin, ang], -1)
+
+    ma, mb = inv_mass_rows(ja, a), inv_mass_rows(jb, b)
+    k = jnp.sum(ja * ma, -1) + jnp.sum(jb * mb, -1)  # (C, 3) effective inverse masses
+    on = contacts["on"] & (k[:, 0] > 1e-12)
     onf = on.astype(ft)
-    kn = jnp.where(on, kn, 1.0)
-    count = jnp.zeros((n_b + 1,), ft).at[a].add(onf).at[b].add(onf)
-    busy = jnp.where(b == n_b, count[a], jnp.maximum(count[a], count[b]))
+    k = jnp.where(on[:, None], jnp.maximum(k, 1e-12), 1.0)
+    both = np.concatenate([a, b])
+    count = jnp.zeros((n_b + 1,), ft).at[both].add(jnp.concatenate([onf, onf]))
+    busy = jnp.where(jnp.asarray(b == n_b), count[a], jnp.maximum(count[a], count[b]))
     split = onf / jnp.maximum(busy, 1.0)
-    zero = jnp.zeros((1, 3), ft)
-
-    def vel(vv, ww):
-        vv = jnp.concatenate([vv, zero])
-        ww = jnp.concatenate([ww, zero])
-        return (vv[a] + jnp.cross(ww[a], ra)) - (vv[b] + jnp.cross(ww[b], rb)) - contacts["vs"]
-
-    def sweep(_, carry):
-        vv, ww, lam, lam_t = carry
-        vrel = vel(vv, ww)
-        vn = jnp.sum(vrel * n, -1)
-        new = jnp.maximum(lam + split * (contacts["target"] - vn) / kn, 0.0) * onf
-        vt = vrel - vn[:, None] * n
-        vt_len = safe_norm(vt)[..., 0]
-        tdir = vt / jnp.maximum(vt_len, 1e-9)[:, None]
-        kt = _k_eff(im[a], ii[a], ra, tdir) + _k_eff(im[b], ii[b], rb, tdir)
-        kt = jnp.where(on, jnp.maximum(kt, 1e-12), 1.0)
-        jt = lam_t - (split * vt_len / kt)[:, None] * tdir
-        jt_len = safe_norm(jt)[..., 0]
-        cap = contacts["mu"] * new
-        jt = jt * (jnp.minimum(1.0, cap / jnp.maximum(jt_len, 1e-12)) * onf)[:, None]
-        j = (new - lam)[:, None] * n + (jt - lam_t)
-        dv = jnp.zeros((n_b + 1, 3), ft).at[a].add(j).at[b].add(-j)
-        dl = jnp.zeros((n_b + 1, 3), ft).at[a].add(jnp.cross(ra, j)).at[b].add(-jnp.cross(rb, j))
-        vv = vv + im[:n_b, None] * dv[:n_b]
-        ww = ww + matvec(ii[:n_b], dl[:n_b])
-        return vv, ww, new, jt
-
-    lam0 = jnp.zeros(a.shape, ft)
-    carry = (v, w, lam0, jnp.zeros(ra.shape, ft))
-    carry = lax.fori_loop(0, iterations, sweep, carry)
-    v, w, lam, _ = carry
-    return v, w, lam
+    # the world point's velocity enters the relative velocity of world contacts
+    bias = -jnp.sum(dirs * contacts["vs"][:, None, :], -1)  # (C, 3)
+    target = jnp.stack([contacts["target"], jnp.zeros_like(k[:, 1]), jnp.zeros_like(k[:, 2])], -1)
+    mu = contacts["mu"]
+    vel = jnp.concatenate([jnp.concatenate([v, w], -1), jnp.zeros((1, 6), ft)])  # (N + 1, 6)
+    lam = jnp.zeros((c, 3), ft)
+    for _ in range(iterations):  # unrolled: a handful of sweeps, each a few fused ops
+        u = jnp.sum(ja * vel[a][:, None, :], -1) - jnp.sum(jb * vel[b][:, None, :], -1) + bias
+        new = lam + split[:, None] * (target - u) / k
+        ln = jnp.maximum(new[:, 0], 0.0) * onf
+        lt = new[:, 1:] * onf[:, None]
+        lt_len = jnp.sqrt(jnp.maximum(jnp.sum(lt * lt, -1), 1e-30))
+        lt = lt * jnp.minimum(1.0, mu * ln / lt_len)[:, None]
+        new = jnp.concatenate([ln[:, None], lt], -1)
+        d = (new - lam)[:, :, None]
+        change = jnp.concatenate([jnp.sum(ma * d, 1), -jnp.sum(mb * d, 1)])  # (2C, 6)
+        vel = vel + jnp.zeros_like(vel).at[both].add(change).at[n_b].set(0.0)
+        lam = new
+    return vel[:n_b, :3], vel[:n_b, 3:], lam[:, 0]

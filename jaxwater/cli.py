@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "a body's push on the paper pool: sag/settling table and plot",
     ),
     "play": ("jaxwater.play", "the interactive pool in a real-time window (or headless)"),
-    "render": ("jaxwater.render.cli", "render the paper's figures, montages and an MP4 (headless)"),
+    "render": ("jaxwater.figures", "render the paper's figures, montages and an MP4 (headless)"),
 }
 
 

@@ -17,7 +17,7 @@ DEMO_STEPS: list[tuple[str, str]] = [
     ("solver", "jaxwater.demo:solver_demo"),
     ("experiments", "jaxwater.experiments:demo"),
     ("fit", "jaxwater.fit._demo:demo"),
-    ("render", "jaxwater.render.cli:demo"),
+    ("render", "jaxwater.figures:demo"),
     ("play", "jaxwater.play._demo:demo"),
 ]
 

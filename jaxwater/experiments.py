@@ -1,6 +1,6 @@
 """The paper's six experiments: spring {20, 40, 10} x {small body m = 1, large body m = 2}.
 
-Owned by the bodies/scene work (issue 3). Each experiment is the paper pool (`scene.paper_pool`,
+Each experiment is the paper pool (`scene.paper_pool`,
 paper push mode, waves off so that the body can come to rest and the numbers are about the
 deformation alone) with one pink body and the purple player, and the same scripted,
 deterministic player path: wait, push the body across the pool (+z) at full speed, keep
@@ -12,18 +12,35 @@ the largest count of flipped (inverted) triangles, the steepest slope, and the b
 ``jaxwater experiments [--out DIR]`` prints the table and writes ``experiments.json``,
 ``experiments.csv`` and ``experiments.png`` (atomically).
 
-What the rule causes. The paper's project re-casts the push point on the deformed surface
-every step (hit point + hit normal * offset), so the vertex under a body always sees
-|d| = offset and receives F_w / (1 + offset^2); the spring balances that linearly, so the
-resting sag is F_w / (F_s (1 + offset^2)) (summed over the three push points of a large
-body, each weighted by the vertical part of its direction). Doubling the spring halves the
-sag: spring 40 is "subtler" than 20 by exactly 2x at rest (and shallower, quicker while
-moving). There is no threshold at F_w = F_s in the rule itself: the trough just gets
-deeper and steeper in proportion to F_w / F_s. At spring 10 the large body (three pushes
-of 19.62) digs a trough about as deep as its radius whose walls reach ~90 degrees; Eq. 1
-also pushes vertices sideways (along vertex - push point), so at those walls neighbouring
-vertices can cross and triangles invert: the paper's "inverting mesh" appears there, and
-only there, in our runs (transiently, a few triangles).
+What the rule causes (measured; tests/test_experiments.py holds each claim). The paper's
+project re-casts the push point on the deformed surface every step (hit point + hit normal *
+offset), so the vertex under a resting body sees |d| = offset and receives F_w / (1 +
+offset^2) along the hit triangle's face normal: the resting sag is F_w cos(theta) / (F_s (1 +
+offset^2)), theta the tilt of that face, which is the linear F_w / (F_s (1 + offset^2))
+while the dent is shallow (tests/test_pipeline.py measures where each form holds: the linear
+one to F_w / F_s ~ 0.6, the tilted one to ~1.5, no resting state from ~2).
+
+Why the breakdown sits near F_w ~ F_s, as the paper says: with offset 1 the dent under a
+resting body is F_w / (2 F_s) deep and, by Eq. 1's 1 / (1 + d^2), about one offset wide.
+At F_w ~ F_s it is half as deep as it is wide; the faces under the body tilt, the push they
+carry turns sideways, and from F_w ~ 2 F_s (the large body's 19.6 N per ray at spring 10 is
+1.96 F_s) a deeper dent buys no more support than it costs: no resting state follows.
+
+What the paper saw at spring 10 ("inverts itself ... an agitated or stormy sea") is, on the
+faithful rule, a stormy surface without inversion: with the large body the surface is about
+6 times rougher than at spring 20 (RMS discrete Laplacian of the heights), its slopes reach
+70 degrees, the body bobs by 0.4 units over the last 2 s and never settles; no triangle
+flips. Triangles flip only softer: at spring 5 with the large body. `inversion_study` runs
+every mechanism of the Unity project that could invert the mesh (face vs interpolated
+normals, the deformer and the player's forces at 300 fps, the impact push once or every time,
+pushes while airborne, bodies falling through); none flips a triangle at spring 10, so the
+paper preset keeps Unity's own combination (face normals, one frame per physics step, the
+impact on every new contact, airborne pushes, no falling through).
+
+In these runs the bodies are still moving when they are measured: with Unity's drag 0 a
+pushed body rolls on across the pool to the far wall, so "steady sag" is the mean depth
+over the last 5 % of the run, not a resting sag, and the table says "never" where the depth
+under the body does not stay in its 2 % band.
 """
 
 from __future__ import annotations
@@ -40,9 +57,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import metrics
+from ._collider import raycast_down
 from ._io import atomic_path, write_json, write_text
-from ._waves import Waves
-from .bodies import surface_query
 from .scene import Controls, Scene, body_arrays, paper_pool, simulate, water_vertices
 
 __all__ = [
@@ -68,6 +84,7 @@ DT = 0.02
 # The scripted player path: (direction (x, z), seconds). Speeds are fractions of 10.
 SETTLE_S, FAST_S, SLOW_S, BACK_S, REST_S = 1.0, 0.5, 1.2, 0.4, 6.0
 PUSH_END_S = SETTLE_S + FAST_S + SLOW_S  # the push ends here; settling is measured from it
+BOB_S = 2.0  # the body's bob: the range of its height over the run's last seconds
 
 
 def _parse(name: str) -> tuple[float, str]:
@@ -91,9 +108,15 @@ def player_path() -> Controls:
     )
 
 
-def experiment_scene(name: str, push_mode: str = "paper", waves: bool = False) -> Scene:
-    """The scene of one experiment: the paper pool with the named spring and body."""
-    spring, body = _parse(name)
+def experiment_scene(
+    name: str, push_mode: str = "paper", waves: bool = False, spring=None, **scene_kw
+) -> Scene:
+    """The scene of one experiment: the paper pool with the named spring and body.
+
+    ``spring`` overrides the name's spring; ``scene_kw`` go to `scene.paper_pool` (the
+    study's switches: push_normal, frame_rate, impact_push, push_airborne, fall_through)."""
+    named, body = _parse(name)
+    spring = named if spring is None else float(spring)
     if body == "small":
         pos = (0.0, 0.5, -6.5)
     else:
@@ -106,6 +129,7 @@ def experiment_scene(name: str, push_mode: str = "paper", waves: bool = False) -
         push_mode=push_mode,
         player_position=(0.0, 0.5, -9.0),
         body_position=pos,
+        **scene_kw,
     )
 
 
@@ -151,6 +175,8 @@ class ExperimentResult:
             "settling_time_s": m["settling_time"],
             "max_flipped": m["max_flipped"],
             "steepest_slope_deg": m["steepest_slope"],
+            "roughness": m["roughness"],
+            "bob": m["bob"],
             "path_length": m["path_length"],
             "final_x": m["final_position"][0],
             "final_z": m["final_position"][2],
@@ -180,15 +206,13 @@ def _predicted_sag(scene: Scene, body_index: int) -> float:
 
 
 @eqx.filter_jit
-def _depth_frames(mesh, water, xs, zs):
-    """(T,) deepest rest+displacement surface depth under the points (T, K) of each frame."""
+def _depth_frames(mesh, water, xs, zs, window):
+    """(T,) deepest rest + displacement surface depth under the points (T, K) of each frame:
+    exact downward ray casts from above (0 where a ray meets no water)."""
 
     def one(disp, x, z):
-        p = mesh.rest + disp
-        rows = (p[:, 0], p[:, 1], p[:, 2])
-        zero = (jnp.zeros_like(p[:, 0]),) * 3
-        q = surface_query(mesh, rows, zero, Waves.none(), 0.0, x, z)
-        return jnp.max(jnp.where(q["inside"], -q["mesh_height"], 0.0))
+        hit = raycast_down(mesh, mesh.rest + disp, x, z, jnp.full_like(x, 1e6), window=window)
+        return jnp.max(jnp.where(hit.hit, -hit.point[:, 1], 0.0))
 
     return jax.vmap(one)(water, xs, zs)
 
@@ -200,7 +224,13 @@ def _depth_under(scene: Scene, water: np.ndarray, pos: np.ndarray, body_index: i
     zs = np.broadcast_to(pos[:, body_index, 2][:, None], xs.shape)
     ft = scene.mesh.rest.dtype
     return np.asarray(
-        _depth_frames(scene.mesh, jnp.asarray(water, ft), jnp.asarray(xs, ft), jnp.asarray(zs, ft)),
+        _depth_frames(
+            scene.mesh,
+            jnp.asarray(water, ft),
+            jnp.asarray(xs, ft),
+            jnp.asarray(zs, ft),
+            scene.collider_window,
+        ),
         dtype=float,
     )
 
@@ -218,16 +248,36 @@ def _mesh_metrics(scene: Scene, water: np.ndarray):
     return flipped.astype(int), slope
 
 
-def run_experiment(name: str, *, push_mode: str = "paper", waves: bool = False) -> ExperimentResult:
+def _roughness(scene: Scene, water: np.ndarray) -> np.ndarray:
+    """(T,) RMS of the discrete Laplacian of the heights (rest + displacement) over the
+    grid's interior, per frame (units^-1: height curvature; 0 for a plane)."""
+    nx, nz = scene.mesh.shape
+    hgt = water[:, :, 1].reshape(-1, nx, nz)
+    h = scene.mesh.spacing
+    lap = (
+        hgt[:, 2:, 1:-1]
+        + hgt[:, :-2, 1:-1]
+        + hgt[:, 1:-1, 2:]
+        + hgt[:, 1:-1, :-2]
+        - 4.0 * hgt[:, 1:-1, 1:-1]
+    ) / (h * h)
+    return np.sqrt(np.mean(lap * lap, axis=(1, 2)))
+
+
+def run_experiment(
+    name: str, *, push_mode: str = "paper", waves: bool = False, spring=None, **scene_kw
+) -> ExperimentResult:
     """Run one of `EXPERIMENTS` and measure it (deterministic: same numbers every run).
 
     Args:
         name: e.g. "spring20_small".
         push_mode: "paper" (the paper's Eq. 2 rule) or "contact".
         waves: add the paper's waves (the body then never comes fully to rest).
+        spring, **scene_kw: as for `experiment_scene` (the inversion study's switches).
     """
-    spring, body = _parse(name)
-    scene = experiment_scene(name, push_mode, waves)
+    _, body = _parse(name)
+    scene = experiment_scene(name, push_mode, waves, spring, **scene_kw)
+    spring = float(scene.params.spring)
     controls = player_path()
     final, traj = simulate(scene, controls, record="state")
     del final
@@ -242,8 +292,11 @@ def run_experiment(name: str, *, push_mode: str = "paper", waves: bool = False) 
     x0, x1, z0, z1 = scene.bounds
     last = pos[-1, k]
     steps = np.linalg.norm(np.diff(pos[:, k], axis=0), axis=-1)
+    bob_from = t >= t[-1] - BOB_S + 1e-9
     m = {
         "peak_depth": float(np.max(depth)),
+        "roughness": float(np.max(_roughness(scene, water))),
+        "bob": float(np.ptp(pos[bob_from, k, 1])),
         "steady_sag": metrics.steady_sag(ta, da),
         "predicted_sag": _predicted_sag(scene, k),
         "settling_time": metrics.settling_time(ta, da),
@@ -314,9 +367,9 @@ def format_table(results) -> str:
     """The results as a markdown table."""
     hdr = (
         "| experiment | spring | body | m g (N) | peak depth | steady sag | predicted sag "
-        "| settle (s) | max flipped | steepest (deg) | path | in pool |"
+        "| settle (s) | max flipped | steepest (deg) | roughness | bob | path | in pool |"
     )
-    lines = [hdr, "|" + "---|" * 12]
+    lines = [hdr, "|" + "---|" * 14]
     for r in results:
         w = r.row()
         st = "never" if math.isnan(w["settling_time_s"]) else f"{w['settling_time_s']:.2f}"
@@ -324,6 +377,7 @@ def format_table(results) -> str:
             f"| {w['name']} | {w['spring']:g} | {w['body']} | {w['weight_N']:.2f} "
             f"| {w['peak_depth']:.3f} | {w['steady_sag']:.3f} | {w['predicted_sag']:.3f} "
             f"| {st} | {w['max_flipped']} | {w['steepest_slope_deg']:.1f} "
+            f"| {w['roughness']:.2f} | {w['bob']:.3f} "
             f"| {w['path_length']:.2f} | {'yes' if w['in_pool'] else 'no'} |"
         )
     return "\n".join(lines)
@@ -391,9 +445,22 @@ def register(parser) -> None:
     parser.add_argument(
         "--only", action="append", default=None, metavar="NAME", help="run only these (repeat)"
     )
+    parser.add_argument(
+        "--study",
+        action="store_true",
+        help="run the inversion study (every mechanism x springs 40, 20, 10, 5) instead",
+    )
 
 
 def main(args) -> int:
+    if args.study:
+        rows = inversion_study()
+        table = format_study(rows)
+        print(table)
+        out = Path(args.out)
+        print(f"json: {write_json(out / 'inversion_study.json', rows)}")
+        print(f"md: {write_text(out / 'inversion_study.md', table + chr(10))}")
+        return 0
     results = run_all(args.only, push_mode=args.mode, waves=args.waves)
     print(format_table(results))
     paths = write_results(results, Path(args.out))
@@ -412,21 +479,103 @@ def demo(out: Path) -> None:
 
 
 def findings(results) -> str:
-    """A few lines on whether the run shows the paper's findings."""
+    """A few lines on what the run shows of the paper's findings (measured, not claimed)."""
     by = {r.name: r for r in results}
     lines = []
-    if {"spring20_large", "spring40_large", "spring20_small", "spring40_small"} <= set(by):
-        for b in ("small", "large"):
-            a, c = by[f"spring20_{b}"], by[f"spring40_{b}"]
-            lines.append(
-                f"{b}: spring 40 sags {c.metrics['steady_sag']:.3f} vs {a.metrics['steady_sag']:.3f} "
-                f"at spring 20 (ratio {c.metrics['steady_sag'] / max(a.metrics['steady_sag'], 1e-12):.2f}; "
-                "Eq. 1 at rest predicts 0.5)"
-            )
-    if "spring10_large" in by:
-        r = by["spring10_large"]
+    if {"spring20_small", "spring40_small"} <= set(by):
+        a, c = by["spring20_small"], by["spring40_small"]
         lines.append(
-            f"spring 10, large body: up to {r.metrics['max_flipped']} flipped triangles "
-            f"(spring 20 large: {by.get('spring20_large', r).metrics['max_flipped']})"
+            f"small body: spring 40 sags {c.metrics['steady_sag']:.3f} vs "
+            f"{a.metrics['steady_sag']:.3f} at spring 20 (ratio "
+            f"{c.metrics['steady_sag'] / max(a.metrics['steady_sag'], 1e-12):.2f}; the linear "
+            "rule at rest: 0.5)"
+        )
+    if {"spring10_large", "spring20_large"} <= set(by):
+        r, q = by["spring10_large"].metrics, by["spring20_large"].metrics
+        settles = "settles" if math.isfinite(r["settling_time"]) else "never settles"
+        lines.append(
+            f"spring 10, large body: {r['roughness'] / max(q['roughness'], 1e-12):.1f}x as rough "
+            f"as spring 20, slopes to {r['steepest_slope']:.0f} deg, bobs {r['bob']:.2f} over "
+            f"the last {BOB_S:g} s and {settles}; {r['max_flipped']} flipped triangles "
+            f"(the paper's 'stormy sea'; triangles flip only at softer springs, see --study)"
         )
     return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- the study
+
+# Each mechanism by which the paper's Unity project could invert the mesh, as one switch
+# changed from the paper preset (`scene.paper_pool`): (label, scene keywords).
+MECHANISMS: tuple[tuple[str, dict], ...] = (
+    ("paper preset (Unity)", {}),
+    ("interpolated normals", {"push_normal": "interpolated"}),
+    ("deformer at 300 fps", {"frame_rate": 300.0, "player_per_frame": False}),
+    ("deformer and player forces at 300 fps", {"frame_rate": 300.0, "player_per_frame": True}),
+    ("impact push on the first contact only", {"impact_push": "first"}),
+    ("no pushes while airborne", {"push_airborne": False}),
+    ("bodies fall through the mesh", {"fall_through": True}),
+)
+STUDY_SPRINGS = (40.0, 20.0, 10.0, 5.0)  # the paper's three, and a softer one where it flips
+STUDY_WINDOW = 6  # cells: the collider's exact range for every spring of the study
+
+
+def inversion_study(
+    mechanisms=MECHANISMS, springs=STUDY_SPRINGS, bodies=("small", "large"), progress=True
+) -> list[dict]:
+    """The six experiments (and spring 5) under each mechanism of `MECHANISMS`.
+
+    Returns one row per (mechanism, spring, body): max flipped triangles (normal y <= 0),
+    roughness (max RMS discrete Laplacian of the heights), steepest slope (degrees), the
+    body's bob over the last 2 s, whether the depth under it settles, and whether it stayed
+    in the pool. ``jaxwater experiments --study`` prints the table and writes it."""
+    runs = [(lab, kw, s, b) for lab, kw in mechanisms for s in springs for b in bodies]
+    it = runs
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(runs, desc="inversion study", unit="run")
+    rows = []
+    for lab, kw, s, b in it:
+        # at spring 5 vertices move up to ~1.5 units sideways: a wider exact ray-cast window
+        r = run_experiment(f"spring20_{b}", spring=s, collider_window=STUDY_WINDOW, **kw)
+        m = r.metrics
+        rows.append(
+            {
+                "mechanism": lab,
+                "spring": s,
+                "body": b,
+                "max_flipped": m["max_flipped"],
+                "roughness": m["roughness"],
+                "steepest_slope": m["steepest_slope"],
+                "bob": m["bob"],
+                "settles": bool(math.isfinite(m["settling_time"])),
+                "in_pool": m["in_pool"],
+                "peak_depth": m["peak_depth"],
+            }
+        )
+    return rows
+
+
+def format_study(rows) -> str:
+    """The study as a markdown table."""
+    out = [
+        "| mechanism | spring | body | max flipped | roughness | steepest (deg) | bob (last 2 s) "
+        "| settles | in pool |",
+        "|---|---:|---|---:|---:|---:|---:|---|---|",
+    ]
+    for r in rows:
+        out.append(
+            f"| {r['mechanism']} | {r['spring']:g} | {r['body']} | {r['max_flipped']} | "
+            f"{r['roughness']:.2f} | {r['steepest_slope']:.1f} | {r['bob']:.3f} | "
+            f"{'yes' if r['settles'] else 'no'} | {'yes' if r['in_pool'] else 'no'} |"
+        )
+    return "\n".join(out)
+
+
+def stored_study() -> list[dict]:
+    """The inversion study as shipped with the package (``jaxwater experiments --study``
+    wrote it; tests check its paper-preset rows against a fresh run)."""
+    import json
+    from importlib import resources
+
+    return json.loads(resources.files("jaxwater").joinpath("data/inversion_study.json").read_text())

@@ -1,7 +1,7 @@
 """Notebook helpers for the tutorials: the pyvista backend switch, the smoke-size switch and
 `PoolWidget`, the keyboard-driven pool of tutorial 08 (a jupyter-rfb frame buffer).
 
-Owned by the tutorials work (issue 6). Physics never imports this module; it imports the
+Physics never imports this module; it imports the
 scene and the renderer lazily, inside the widget, so `import jaxwater.notebook` stays light.
 
 Environment variables:
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 import html
+import math
 import os
 import tempfile
 import threading
@@ -113,8 +114,17 @@ _KEYS = {
     "a": (-1, 0),
     "arrowleft": (-1, 0),
 }
-SPRING_RANGE = (1.0, 200.0)
-DAMPING_RANGE = (0.0, 60.0)  # beyond 1/dt = 50 the solver refuses: the widget says so
+# Log-scaled sliders: equal drags multiply the value. Spring 2-400 spans soft to stiff water
+# (the solver is stable up to (2 / dt)^2 = 10,000 at dt = 0.02); damping 0.05-60 goes past
+# 1 / dt = 50, where the solver refuses, so that the refusal can be seen.
+# Each slider step is a factor 10^0.01 (2.3 %), counted from the minimum, so that the
+# defaults (spring 20, damping 5) and 10, 100 ... sit on the slider's grid exactly.
+SPRING_RANGE = (2.0, 400.0)
+DAMPING_RANGE = (0.05, 60.0)
+_LOG_STEP = 0.01
+STATUS_EVERY = 0.25  # seconds between status-line updates while frames stream
+JPEG_QUALITY = 70  # jupyter-rfb's JPEG quality while animating (its default is 80)
+_ECHO_SECONDS = 3.0  # a slider value equal to one the kernel set this recently is its echo
 
 
 def _check_pool_args(steps_per_frame, click_force) -> None:
@@ -198,6 +208,9 @@ class PoolWidget(RemoteFrameBuffer):
         kwargs.setdefault("css_width", f"{int(width)}px")
         kwargs.setdefault("css_height", f"{int(height)}px")
         kwargs.setdefault("resizable", False)
+        # jupyter-rfb sends JPEGs while frames stream (PNG once still); 70 is a third smaller
+        # than its default 80 with no visible loss on this water.
+        kwargs.setdefault("quality", JPEG_QUALITY)
         super().__init__(**kwargs)
         self.lock = threading.RLock()
         self._sc = _scene
@@ -224,33 +237,23 @@ class PoolWidget(RemoteFrameBuffer):
         self.click_force = cf
         self.held: set[str] = set()
         self.pending_click = None  # (3,) world point of the next step's push
+        self._last_frame = None  # the last rendered frame, (H, W, 3) uint8
         self.frames = 0
         self.steps = 0
         self.running = True
         self.message = ""
         self.last_error: str | None = None
-        self._fps = 0.0
+        self._fps = 0.0  # frames the kernel renders per second
+        self.page_fps = 0.0  # frames the page confirms per second (jupyter-rfb's feedback)
         self._last_draw = None
+        self._status_at = 0.0
+        self._page_mark = None  # (time, confirmed frames) of the last page-fps reading
+        self._pushing = False  # True while the kernel sets the sliders itself
+        self._pushed = {"spring": [], "damping": []}  # (time, value) the kernel set
         # Sliders act immediately: each change rebuilds the scene's WaterParams.
         p = self.scene.params
-        self.spring_slider = widgets.FloatSlider(
-            value=float(p.spring),
-            min=SPRING_RANGE[0],
-            max=SPRING_RANGE[1],
-            step=0.5,
-            description="spring",
-            continuous_update=True,
-            readout_format=".1f",
-        )
-        self.damping_slider = widgets.FloatSlider(
-            value=float(p.damping),
-            min=DAMPING_RANGE[0],
-            max=DAMPING_RANGE[1],
-            step=0.5,
-            description="damping",
-            continuous_update=True,
-            readout_format=".1f",
-        )
+        self.spring_slider = _log_slider("spring", float(p.spring), SPRING_RANGE)
+        self.damping_slider = _log_slider("damping", float(p.damping), DAMPING_RANGE)
         self.run_toggle = widgets.ToggleButton(value=True, description="running", icon="play")
         self.reset_button = widgets.Button(description="reset")
         self.status = widgets.HTML()
@@ -258,6 +261,7 @@ class PoolWidget(RemoteFrameBuffer):
         self.damping_slider.observe(self._on_slider, names="value")
         self.run_toggle.observe(self._on_run, names="value")
         self.reset_button.on_click(lambda _b: self.reset())
+        self._push_sliders()  # remember the starting values: the browser echoes them
         self._update_status()
 
     # ---- what the notebook shows -----------------------------------------------------
@@ -266,6 +270,21 @@ class PoolWidget(RemoteFrameBuffer):
         row = widgets.HBox([self.spring_slider, self.damping_slider])
         return widgets.VBox(
             [self, row, widgets.HBox([self.run_toggle, self.reset_button]), self.status]
+        )
+
+    def show(self, name: str = "pool") -> None:
+        """Display `ui()` and, under it, a plain note that survives a page reload: the
+        widgets live in the kernel, so after a reload ``name.show()`` in a cell brings the
+        running pool back."""
+        from IPython.display import HTML, display
+
+        display(self.ui())
+        display(
+            HTML(
+                "<p class='jaxwater-pool-note' style='font-size:85%;color:#555'>The pool runs "
+                "in the kernel. After a page reload, if it is not shown above, run "
+                f"<code>{html.escape(name)}.show()</code> in a cell to get it back.</p>"
+            )
         )
 
     @property
@@ -294,7 +313,10 @@ class PoolWidget(RemoteFrameBuffer):
     # ---- parameters ------------------------------------------------------------------
     def set_params(self, spring=None, damping=None) -> bool:
         """Change spring and/or damping now; False (and the reason in the status) when the
-        solver refuses them, in which case the last good values stay."""
+        solver refuses them, in which case the last good values stay. The sliders follow."""
+        return self._set_params(spring, damping, push=True)
+
+    def _set_params(self, spring, damping, push: bool) -> bool:
         with self.lock:
             p = self.scene.params
             s = float(p.spring) if spring is None else spring
@@ -303,22 +325,67 @@ class PoolWidget(RemoteFrameBuffer):
                 new = p.replace(spring=s, damping=c)
             except (ValueError, TypeError) as err:
                 self.message = (
-                    f"refused spring={s!r}, damping={c!r}: {err} Keeping spring "
+                    f"refused spring={_num(s)}, damping={_num(c)}: {err} Keeping spring "
                     f"{float(p.spring):.4g}, damping {float(p.damping):.4g}."
                 )
+                self._push_sliders()  # a refused value snaps the slider back
                 self._update_status(error=True)
                 return False
             self.scene = self.scene.replace(params=new)
             self.message = f"spring {float(new.spring):.4g}, damping {float(new.damping):.4g}"
+            if push:  # from code: the sliders follow (from a slider: it is there already)
+                self._push_sliders()
             self._update_status()
             return True
 
-    def _on_slider(self, change) -> None:
+    def _push_sliders(self) -> None:
+        """Set the sliders to the parameters in force, remembering what was set so that the
+        browser's echo of it (rounded by the slider) is not taken for a new value."""
+        p = self.scene.params
+        now = time.monotonic()
+        self._pushing = True
         try:
-            if change["owner"] is self.spring_slider:
-                self.set_params(spring=change["new"])
-            else:
-                self.set_params(damping=change["new"])
+            for name, slider in (("spring", self.spring_slider), ("damping", self.damping_slider)):
+                v = float(getattr(p, name))
+                self._pushed[name] = [
+                    (t, x) for t, x in self._pushed[name] if now - t < _ECHO_SECONDS
+                ]
+                self._pushed[name].append((now, v))
+                if not math.isclose(slider.value, v, rel_tol=1e-9):
+                    slider.value = v
+        finally:
+            self._pushing = False
+
+    def _on_slider(self, change) -> None:
+        if self._pushing:
+            return
+        try:
+            name = "spring" if change["owner"] is self.spring_slider else "damping"
+            new = float(change["new"])
+            now = time.monotonic()
+            with self.lock:
+                # The browser snaps a value it is sent to the slider's grid (a step is a factor
+                # of 1.023) and may send that back, even much later (a page reload): a
+                # value within half a step of the one in force, or of one the kernel set
+                # lately, is that value coming back, not a new one.
+                half = 0.5 * change["owner"].step + 1e-9
+                current = float(getattr(self.scene.params, name))
+
+                def near(v: float) -> bool:
+                    return new > 0 and v > 0 and abs(math.log10(new) - math.log10(v)) <= half
+
+                if near(current):
+                    return
+                if any(now - t < _ECHO_SECONDS and near(v) for t, v in self._pushed[name]):
+                    # an older value (e.g. 20 coming back after pool.set_params(spring=10)):
+                    # keep what is in force and show it
+                    self._push_sliders()
+                    return
+                value = float(f"{new:.3g}")  # a slider is good to 3 digits
+                if name == "spring":
+                    self._set_params(value, None, push=False)
+                else:
+                    self._set_params(None, value, push=False)
         except Exception:  # a callback must never take the kernel down
             self._fail()
         self.request_draw()
@@ -382,6 +449,15 @@ class PoolWidget(RemoteFrameBuffer):
                     with self.lock:
                         (self.held.add if kind == "key_down" else self.held.discard)(key)
                     self.request_draw()
+            elif kind in ("resize", "show"):
+                # A new or re-shown view (e.g. after a page reload): the frames sent to the
+                # old page were never confirmed, and jupyter-rfb waits for that before it
+                # draws again. Push the last frame to the page (send_frame): its confirmation
+                # starts the stream again.
+                last = self._last_frame
+                if last is not None and self.running:
+                    self.send_frame(last)
+                self.request_draw()
             elif kind == "pointer_down":
                 p = self.screen_to_water(float(event["x"]), float(event["y"]))
                 with self.lock:
@@ -401,6 +477,7 @@ class PoolWidget(RemoteFrameBuffer):
         frame = None
         for _ in range(int(n_frames)):
             frame = self._advance_and_render()
+        self._update_status()
         return frame
 
     def _advance_and_render(self) -> np.ndarray:
@@ -420,13 +497,16 @@ class PoolWidget(RemoteFrameBuffer):
             bodies = self._sc.body_arrays(self.scene, self.state)
             t = float(self.state.t)
             frame = self._on_gl_thread(self._draw, verts, bodies, t)
+            self._last_frame = frame
             self.frames += 1
             now = time.perf_counter()
             if self._last_draw is not None:
                 dt = max(now - self._last_draw, 1e-6)
                 self._fps = 0.8 * self._fps + 0.2 / dt if self._fps else 1.0 / dt
             self._last_draw = now
-            self._update_status()
+            if now - self._status_at >= STATUS_EVERY:
+                # Not every frame: each update is a message and a re-layout in the page.
+                self._update_status()
             return frame
 
     def _on_gl_thread(self, fn, *args):
@@ -442,6 +522,8 @@ class PoolWidget(RemoteFrameBuffer):
         return r
 
     def _draw(self, verts, bodies, t) -> np.ndarray:
+        from . import render as _render
+
         # Runs on the GL thread; the context may have been current elsewhere: make it ours.
         with self.renderer.ctx:
             if self._egl_ctx is not None and _current_egl_context() != self._egl_ctx:
@@ -451,15 +533,8 @@ class PoolWidget(RemoteFrameBuffer):
                 self.renderer = self._build_renderer()
                 self.rebuilds += 1
         with self.renderer.ctx:
-            return self.renderer.render(
-                verts,
-                mesh=self.scene.mesh,
-                t=t,
-                waves=self.scene.waves,
-                bodies=bodies,
-                camera=self.camera,
-                ripples=self.ripples,
-            )
+            frame = _render.Frame(verts, self.scene.mesh, t, self.scene.waves, bodies, self.ripples)
+            return self.renderer.render(frame, self.camera)
 
     def close(self, *args, **kwargs):
         """Close the widget's views and stop its OpenGL thread."""
@@ -483,16 +558,56 @@ class PoolWidget(RemoteFrameBuffer):
         self.message = "error: " + self.last_error.strip().splitlines()[-1]
         self._update_status(error=True)
 
+    def _measure_page_fps(self, now: float) -> None:
+        # jupyter-rfb counts the frames the page has confirmed (get_stats, since reset_stats).
+        confirmed = self.get_stats()["confirmed_frames"]
+        if self._page_mark is None:
+            self._page_mark = (now, confirmed)
+            return
+        t0, n0 = self._page_mark
+        if now - t0 >= 0.5:
+            self.page_fps = (confirmed - n0) / (now - t0)
+            self._page_mark = (now, confirmed)
+
     def _update_status(self, error: bool = False) -> None:
+        now = time.perf_counter()
+        self._status_at = now
+        self._measure_page_fps(now)
         p = self.scene.params
         x, _, z = (float(v) for v in self.state.bodies.position[self.scene.player])
+        error = error or self.message.startswith(("refused", "error"))
         colour = "#b00020" if error else "#333"
         self.status.value = (
             f"<span class='jaxwater-pool-status' data-x='{x:.4f}' data-z='{z:.4f}' "
             f"data-spring='{float(p.spring):.4f}' data-damping='{float(p.damping):.4f}' "
-            f"data-frames='{self.frames}'>"
-            f"player x={x:+.2f} z={z:+.2f} · t={float(self.state.t):.2f} s · frame "
-            f"{self.frames} · {self._fps:.1f} fps · spring {float(p.spring):.4g}, damping "
+            f"data-frames='{self.frames}' data-page-fps='{self.page_fps:.1f}' "
+            f"data-kernel-fps='{self._fps:.1f}'>"
+            f"player x={x:+.2f} z={z:+.2f} · t={float(self.state.t):.2f} s · "
+            f"<b>{self.page_fps:.0f} frames/s reach the page</b> (kernel renders "
+            f"{self._fps:.0f}/s) · spring {float(p.spring):.4g}, damping "
             f"{float(p.damping):.4g}</span><br><span style='color:{colour}'>"
             f"{html.escape(self.message)}</span>"
         )
+
+
+def _num(v) -> str:
+    """A value for a message: 4 significant digits, no float noise (0.02, not 0.0199999...)."""
+    try:
+        return f"{float(v):.4g}"
+    except (TypeError, ValueError):
+        return repr(v)
+
+
+def _log_slider(name: str, value: float, bounds) -> widgets.FloatLogSlider:
+    lo, hi = (math.log10(b) for b in bounds)
+    return widgets.FloatLogSlider(
+        value=min(max(value, bounds[0]), bounds[1]),
+        base=10.0,
+        min=lo,
+        max=hi,
+        step=_LOG_STEP,
+        description=name,
+        continuous_update=True,
+        readout_format=".3g",
+        layout=widgets.Layout(width="320px"),
+    )

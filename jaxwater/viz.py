@@ -52,10 +52,10 @@ def water_polydata(mesh, vertices, waves=None, t: float = 0.0):
     rest = np.asarray(mesh.rest, dtype=np.float64)
     disp = np.linalg.norm(v - rest, axis=1)
     if waves is not None:
-        a = waves.as_arrays()
-        arg = np.outer(v[:, 0], a["kx"]) + np.outer(v[:, 2], a["kz"]) + a["omega"] * t + a["phase"]
+        from .render._frame import wave_arrays, wave_height_np
+
         v = v.copy()
-        v[:, 1] += (a["amplitude"] * np.sin(arg)).sum(-1)
+        v[:, 1] += wave_height_np(wave_arrays(waves), v[:, 0], v[:, 2], t)
     poly = pv.PolyData(v, _faces(mesh.triangles))
     poly.point_data["height"] = v[:, 1]
     poly.point_data["displacement"] = disp
@@ -74,7 +74,8 @@ def body_meshes(bodies) -> list:
     """One (PolyData, rgb) per active body of the renderer's body dict (world placement)."""
     import pyvista as pv
 
-    from .render._bodies import BOX, CAPSULE, check_bodies, rotation_matrices
+    from ._kinds import BOX, CAPSULE
+    from .render._bodies import check_bodies, rotation_matrices
 
     b = check_bodies(bodies)
     if b is None:

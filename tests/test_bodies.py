@@ -17,6 +17,7 @@ import pytest
 import jaxwater as jw
 from jaxwater import bodies as B
 from jaxwater import scene as S
+from jaxwater._collider import closest_point_triangle
 
 G = 9.81
 N_REST = 400  # 8 s: a body lands and the water settles (damping 5: e^-2.5t)
@@ -39,26 +40,7 @@ def depth_under(scene, state, x=0.0, z=0.0):
 
 
 # ----------------------------------------------------------------------------- closed forms
-
-
-@pytest.mark.parametrize(("mass", "spring"), [(0.5, 20.0), (1.0, 20.0), (2.0, 40.0), (1.0, 10.0)])
-def test_resting_sag_matches_closed_form(mass, spring):
-    """Paper mode re-casts the push point each step, so |d| = offset: sag = F / (s (1 + o^2))."""
-    scene = one_sphere(mass=mass, spring=spring)
-    final, traj = S.simulate(scene, S.Controls.idle(N_REST), record="bodies")
-    x, _, z = np.asarray(final.bodies.position[0])
-    sag = depth_under(scene, final, x, z)
-    expected = mass * G / (spring * (1.0 + 1.0**2))
-    assert sag == pytest.approx(expected, rel=0.05)
-    # The body rests on the sagged surface and does not sink into it (in a deep, narrow bowl
-    # it sits on the bowl's walls, slightly above the lowest vertex).
-    y = float(final.bodies.position[0, 1])
-    assert -sag - 0.005 < y - 0.5 < -sag + 0.03
-    # ...and it does not jitter: in the last second it moves less than a millimetre up and
-    # down, and creeps sideways (along the grid's diagonals) by a few millimetres at most.
-    ps = np.ptp(np.asarray(traj[0].position[-50:, 0]), axis=0)
-    assert ps[1] < 1e-3
-    assert max(ps[0], ps[2]) < 5e-3
+# (the resting sag over masses and springs is in tests/test_pipeline.py)
 
 
 def test_bounce_on_stiff_water_reaches_restitution_squared():
@@ -225,7 +207,7 @@ def test_closest_point_triangle_against_brute_force():
     rng = np.random.default_rng(0)
     tri = rng.normal(size=(200, 3, 3))
     p = rng.normal(size=(200, 3)) * 2
-    cp, bary = B.closest_point_triangle(jnp.asarray(p), *(jnp.asarray(tri[:, k]) for k in range(3)))
+    cp, bary = closest_point_triangle(jnp.asarray(p), *(jnp.asarray(tri[:, k]) for k in range(3)))
     # Brute force: the best of a dense barycentric sample.
     u = np.linspace(0, 1, 121)
     uu, vv = np.meshgrid(u, u)
@@ -269,8 +251,24 @@ def test_bad_bodies_are_refused(make, match):
 def test_bad_scenes_are_refused():
     with pytest.raises(ValueError, match="outside the pool"):
         S.Scene([B.sphere(1.0, 0.5, (20.0, 1.0, 0.0))])
-    with pytest.raises(ValueError, match="below the floor"):
+    with pytest.raises(ValueError, match="inside the pool's floor"):
         S.Scene([B.sphere(1.0, 0.5, (0.0, -2.8, 0.0))], floor_y=-3.0)
+    with pytest.raises(ValueError, match="outside the walls.*left wall"):
+        S.paper_pool(body_position=(-7.0, 0.5, 0.0))
+    with pytest.raises(ValueError, match="push_normal"):
+        S.Scene([B.sphere(1.0)], push_normal="smooth")
+    with pytest.raises(ValueError, match="collider_window"):
+        S.Scene([B.sphere(1.0)], collider_window=0)
+    with pytest.raises(ValueError, match="bounce_threshold"):
+        S.Scene([B.sphere(1.0)], bounce_threshold=float("nan"))
+    with pytest.raises(ValueError, match="wet_drag"):
+        S.Scene([B.sphere(1.0)], wet_drag=-1.0)
+    with pytest.raises(ValueError, match="player_climb"):
+        S.Scene([B.sphere(1.0)], player_climb=-0.5)
+    with pytest.raises(ValueError, match="hi > lo"):
+        jw.Boxes([(0, 0, 0)], [(1, 0, 1)])
+    with pytest.raises(ValueError, match="finite"):
+        jw.Boxes([(0, float("nan"), 0)], [(1, 1, 1)])
     with pytest.raises(ValueError, match="push_mode"):
         S.Scene([B.sphere(1.0)], push_mode="magic")
     with pytest.raises(ValueError, match="player"):

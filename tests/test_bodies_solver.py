@@ -1,6 +1,6 @@
-"""The impulse solver's two implementations (issue 3, speed work): one-hot sums for few
-contacts x bodies, gathers/scatters above `bodies._ONE_HOT_MAX`; they must agree, and
-both must conserve momentum on body pairs."""
+"""The contact solver (`bodies.solve_velocities`, projected Jacobi on the contacts' dense
+Jacobian) against its plain NumPy oracle (`reference.solve_contacts`), and the conservation
+of momentum on body pairs."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from jaxwater import bodies as B
+from jaxwater import reference
 
 
 def _contacts(rng, n_bodies: int, n_world: int, n_pairs: int):
@@ -44,27 +45,53 @@ def _bodies(rng, n):
     return v, w, inv_m, inv_i
 
 
-@pytest.mark.parametrize("n_bodies, n_world, n_pairs", [(3, 7, 11), (8, 20, 30)])
-def test_one_hot_and_scatter_solvers_agree(x64, n_bodies, n_world, n_pairs):
-    rng = np.random.default_rng(n_bodies)
+@pytest.mark.parametrize(
+    ("n_bodies", "n_world", "n_pairs", "iterations"), [(3, 7, 11, 4), (8, 20, 30, 4), (3, 5, 4, 1)]
+)
+def test_solver_is_the_numpy_oracles_rule(x64, n_bodies, n_world, n_pairs, iterations):
+    rng = np.random.default_rng(n_bodies + iterations)
     con = _contacts(rng, n_bodies, n_world, n_pairs)
     v, w, inv_m, inv_i = _bodies(rng, n_bodies)
-    assert con["a"].size * n_bodies <= B._ONE_HOT_MAX  # this call takes the one-hot path
-    one_hot = B.solve_velocities(v, w, inv_m, inv_i, con, 4)
-    scatter = B._solve_scatter(v, w, inv_m, inv_i, con, 4)
-    for x, y in zip(one_hot, scatter, strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-10, atol=1e-12)
-    assert float(jnp.max(jnp.abs(one_hot[0] - v))) > 1e-3  # the impulses did something
+    got = B.solve_velocities(v, w, inv_m, inv_i, con, iterations)
+    want = reference.solve_contacts(v, w, inv_m, inv_i, con, iterations)
+    for x, y in zip(got, want, strict=True):
+        np.testing.assert_allclose(np.asarray(x), y, rtol=1e-10, atol=1e-12)
+    assert float(jnp.max(jnp.abs(got[0] - v))) > 1e-3  # the impulses did something
 
 
-def test_large_scenes_take_the_scatter_path_and_conserve_momentum(x64):
+def test_impulses_conserve_momentum_and_stay_in_the_friction_cone(x64):
     rng = np.random.default_rng(7)
     n = 16
     con = _contacts(rng, n, 0, 200)  # body pairs only: total momentum is conserved
-    assert con["a"].size * n > B._ONE_HOT_MAX
     v, w, inv_m, inv_i = _bodies(rng, n)
     v1, _, lam = B.solve_velocities(v, w, inv_m, inv_i, con, 4)
     p0 = np.sum(np.asarray(v) / np.asarray(inv_m)[:, None], 0)
     p1 = np.sum(np.asarray(v1) / np.asarray(inv_m)[:, None], 0)
     np.testing.assert_allclose(p1, p0, atol=1e-10)
-    assert float(jnp.max(lam)) > 0.0
+    assert float(jnp.max(lam)) > 0.0 and float(jnp.min(lam)) >= 0.0
+
+
+def test_a_resting_contact_stops_the_approach_exactly(x64):
+    """One body falling onto the world at speed 2 with target 0: one sweep stops it along
+    the normal (closed form: the impulse is m * 2)."""
+    con = {
+        "a": np.array([0], np.int32),
+        "b": np.array([1], np.int32),
+        "ra": jnp.zeros((1, 3)),
+        "rb": jnp.zeros((1, 3)),
+        "n": jnp.asarray([[0.0, 1.0, 0.0]]),
+        "vs": jnp.zeros((1, 3)),
+        "target": jnp.zeros(1),
+        "on": jnp.ones(1, bool),
+        "mu": jnp.zeros(1),
+    }
+    v, _, lam = B.solve_velocities(
+        jnp.asarray([[0.5, -2.0, 0.0]]),
+        jnp.zeros((1, 3)),
+        jnp.asarray([0.5]),
+        jnp.eye(3)[None],
+        con,
+        1,
+    )
+    np.testing.assert_allclose(np.asarray(v), [[0.5, 0.0, 0.0]], atol=1e-12)
+    assert float(lam[0]) == pytest.approx(4.0)  # m = 2

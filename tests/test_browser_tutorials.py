@@ -1,143 +1,49 @@
 """Browser test of tutorial 08: JupyterLab on 127.0.0.1 with a token, Debian's chromium driven by
 Playwright (the system browser: nothing is downloaded), run all cells, then use the pool like
-a person: keys move the player and change the frame, a slider changes a parameter (and an
-out-of-range one is refused with a message), the pyvista view draws a canvas.
+a person: keys move the player and change the frame, the page's frame rate and key-to-motion
+latency are measured from the frames it decodes, a slider changes a parameter (an
+out-of-range one is refused and snaps back, with a message), code moves the slider, the
+pyvista view draws a canvas, and after a page reload the pool is back or the page says how
+to get it back.
 
-Owned by the tutorials work (issue 6). Screenshots go to the test's tmp dir. The server is
-started with ``--allow-root`` when running as root and stopped by its process id.
+Owned by the tutorials work (issues 6 and 20). Screenshots go to the test's tmp dir
+(``screenshots/``). Speed is measured properly in ``benchmarks/bench_notebook.py``; here the
+figures are printed and held only to floors a loaded machine still meets.
 """
 
 from __future__ import annotations
 
 import io
-import json
-import os
-import secrets
-import shutil
-import signal
-import socket
-import subprocess
-import sys
-import time
-import urllib.request
 from pathlib import Path
 
+import _lab
 import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK = ROOT / "tutorials" / "08_interactive_pool.ipynb"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
-# Lab settings for a clean, unattended session: no news/update toasts, start the kernel the
-# notebook names without asking.
-LAB_SETTINGS = {
-    "@jupyterlab/apputils-extension/notification.jupyterlab-settings": {
-        "fetchNews": "false",
-        "checkForUpdates": False,
-    },
-    "@jupyterlab/notebook-extension/tracker.jupyterlab-settings": {"autoStartDefaultKernel": True},
-}
 
 pytestmark = [pytest.mark.browser, pytest.mark.gl]
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    """Stop the server by its process id: SIGTERM (it shuts its kernels down), then SIGKILL."""
-    if proc.poll() is not None:
-        return
-    os.kill(proc.pid, signal.SIGTERM)
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
+# Floors for a shared, loaded 2-core machine (the benchmark reports the real figures).
+MIN_PAGE_FPS = 3.0
+MAX_MEDIAN_LATENCY_MS = 1000.0
 
 
 @pytest.fixture
 def lab(tmp_path):
     """A JupyterLab server on 127.0.0.1 serving a copy of notebook 08; yields (url, token)."""
-    if not Path(CHROMIUM).exists():
-        pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium (apt-get install chromium)")
-    if not NOTEBOOK.exists():
-        pytest.fail(f"{NOTEBOOK} is missing")
-    work = tmp_path / "notebooks"
-    work.mkdir()
-    shutil.copy(NOTEBOOK, work / NOTEBOOK.name)  # the browser saves; never touch the original
-    home = tmp_path / "jupyter"
-    settings = home / "settings"
-    for rel, value in LAB_SETTINGS.items():
-        p = settings / rel
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(value))
-    env = dict(os.environ)
-    env.update(
-        JAXWATER_SMOKE="1",
-        JAXWATER_PYVISTA_BACKEND="trame",  # the users' backend: vtk.js draws a canvas
-        JUPYTER_CONFIG_DIR=str(home / "config"),
-        JUPYTER_RUNTIME_DIR=str(home / "runtime"),
-        JUPYTERLAB_SETTINGS_DIR=str(settings),
-        JUPYTERLAB_WORKSPACES_DIR=str(home / "workspaces"),
-        IPYTHONDIR=str(home / "ipython"),
-    )
-    env.pop("DISPLAY", None)
-    port = _free_port()
-    token = secrets.token_hex(16)
-    cmd = [
-        sys.executable,
-        "-m",
-        "jupyterlab",
-        "--no-browser",
-        "--ip=127.0.0.1",
-        f"--port={port}",
-        f"--IdentityProvider.token={token}",
-        f"--ServerApp.root_dir={work}",
-        "--expose-app-in-browser",  # window.jupyterapp: run commands, read kernel status
-    ]
-    if os.geteuid() == 0:
-        cmd.append("--allow-root")
-    log = open(tmp_path / "server.log", "w")
-    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
-        url = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + 90
-        while True:
-            if proc.poll() is not None:
-                pytest.fail(f"JupyterLab exited: {(tmp_path / 'server.log').read_text()[-2000:]}")
-            try:
-                with urllib.request.urlopen(f"{url}/api/status?token={token}", timeout=2):
-                    break
-            except OSError:
-                if time.monotonic() > deadline:
-                    pytest.fail("JupyterLab did not answer within 90 s")
-                time.sleep(0.3)
-        yield url, token
-    finally:
-        _stop(proc)
-        log.close()
-    assert proc.returncode is not None
+        with _lab.jupyter_lab(tmp_path, [NOTEBOOK]) as served:
+            yield served
+    except _lab.LabError as err:
+        pytest.fail(str(err))
 
 
 def _status(page) -> dict:
     el = page.locator(".jaxwater-pool-status").first
-    return {
-        k: float(el.get_attribute(f"data-{k}")) for k in ("x", "z", "spring", "damping", "frames")
-    }
+    keys = ("x", "z", "spring", "damping", "frames", "page-fps")
+    return {k: float(el.get_attribute(f"data-{k}")) for k in keys}
 
 
 def _png(data: bytes) -> np.ndarray:
@@ -146,136 +52,186 @@ def _png(data: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"), dtype=float)
 
 
+def _readout(slider) -> float:
+    return float(slider.locator(".widget-readout").inner_text())
+
+
+def _kernel_exec(page, code: str) -> None:
+    page.evaluate(
+        """(code) => window.jupyterapp.shell.currentWidget.sessionContext.session.kernel
+                     .requestExecute({ code, silent: true }).done""",
+        code,
+    )
+
+
 def test_pool_notebook_in_jupyterlab(lab, tmp_path):
+    import time
+
     from playwright.sync_api import sync_playwright
 
     url, token = lab
     shots = tmp_path / "screenshots"
     shots.mkdir()
     t0 = time.monotonic()
-    with sync_playwright() as pw:
-        ctx = pw.chromium.launch_persistent_context(
-            str(tmp_path / "chromium-profile"),  # a fresh user-data-dir
-            executable_path=CHROMIUM,
-            args=CHROMIUM_ARGS,
-            headless=True,
-            viewport={"width": 1280, "height": 1000},
+    with sync_playwright() as pw, _lab.chromium(pw, tmp_path / "chromium-profile") as ctx:
+        page = ctx.new_page()
+        _lab.open_notebook(page, url, token, NOTEBOOK.name)
+        _lab.run_all(page)
+        ran = time.monotonic() - t0
+        page.screenshot(path=str(shots / "01_ran_all.png"), full_page=True)
+        errors = page.locator("[data-mime-type='application/vnd.jupyter.error']")
+        assert errors.count() == 0, errors.first.inner_text()[:2000]
+
+        # --- the pool: frames arrive -------------------------------------------------------
+        frame = page.locator(".renderview-wrapper img").first
+        frame.scroll_into_view_if_needed()
+        page.wait_for_function(
+            "() => +document.querySelector('.jaxwater-pool-status')?.dataset.frames > 2",
+            timeout=60_000,
         )
-        try:
-            page = ctx.new_page()
-            page.goto(f"{url}/lab/tree/{NOTEBOOK.name}?token={token}")
-            page.wait_for_function(
-                "() => window.jupyterapp?.shell?.currentWidget?.sessionContext", timeout=90_000
-            )
-            page.wait_for_function(
-                """() => { const k = window.jupyterapp.shell.currentWidget.sessionContext
-                           .session?.kernel;
-                           return k && k.connectionStatus === 'connected' && k.status === 'idle'; }""",
-                timeout=90_000,
-            )
-            page.evaluate("() => window.jupyterapp.commands.execute('notebook:run-all-cells')")
-            page.wait_for_function(
-                """() => { const ps = [...document.querySelectorAll('.jp-CodeCell .jp-InputPrompt')];
-                           const k = window.jupyterapp.shell.currentWidget.sessionContext
-                           .session?.kernel;
-                           return ps.length > 0 && k.status === 'idle'
-                                  && ps.every(p => /\\[\\d+\\]/.test(p.textContent)); }""",
-                timeout=150_000,
-            )
-            ran = time.monotonic() - t0
-            page.screenshot(path=str(shots / "01_ran_all.png"), full_page=True)
-            errors = page.locator("[data-mime-type='application/vnd.jupyter.error']")
-            assert errors.count() == 0, errors.first.inner_text()[:2000]
+        box = frame.bounding_box()
+        assert box and box["width"] == pytest.approx(640, abs=2), box
+        assert box["height"] == pytest.approx(360, abs=2), box
+        # Start from the pool's initial state (the cells above moved the player).
+        page.get_by_role("button", name="reset").click()
+        page.wait_for_function(
+            "() => document.querySelector('.jaxwater-pool-status')?.parentElement"
+            ".innerText.includes('reset')",
+            timeout=20_000,
+        )
+        _lab.install_probe(page)
+        # Focus the frame with a click on its top edge (sky/floor side, away from water).
+        frame.click(position={"x": 5, "y": 5})
+        page.wait_for_timeout(800)
+        before = _status(page)
+        assert abs(before["x"]) < 0.5 and before["z"] == pytest.approx(-6.0, abs=0.5)
+        img_before = _png(frame.screenshot())
+        # --- keys move the player ----------------------------------------------------------
+        page.keyboard.down("d")
+        page.wait_for_timeout(600)
+        page.keyboard.up("d")
+        page.keyboard.down("ArrowUp")
+        page.wait_for_timeout(600)
+        page.keyboard.up("ArrowUp")
+        page.wait_for_timeout(800)
+        after = _status(page)
+        # Still in the pool (x in [-7.5, 7.5], z in [-10, 10]) and so still in view.
+        assert abs(after["x"]) < 7.5 and abs(after["z"]) < 10, after
+        img_after = _png(frame.screenshot())
+        moved = np.hypot(after["x"] - before["x"], after["z"] - before["z"])
+        assert moved > 0.5, f"player did not move: {before} -> {after}"
+        assert after["frames"] > before["frames"]
+        # A rendered pool, not noise: smooth (small neighbour differences) with water blue.
+        for img in (img_before, img_after):
+            rough = np.abs(np.diff(img, axis=1)).mean()
+            blue = np.mean(img[..., 2] > img[..., 0] + 40)
+            assert rough < 25 and blue > 0.1, f"frame is not the pool: {rough=:.1f} {blue=:.2f}"
+        changed = np.abs(img_after - img_before).mean()
+        assert changed > 1.0, f"frame barely changed (mean abs diff {changed:.2f})"
+        page.screenshot(path=str(shots / "02_after_keys.png"))
 
-            # --- the pool: frames arrive ---------------------------------------------------
-            frame = page.locator(".renderview-wrapper img").first
-            frame.scroll_into_view_if_needed()
-            page.wait_for_function(
-                "() => +document.querySelector('.jaxwater-pool-status')?.dataset.frames > 2",
-                timeout=60_000,
-            )
-            box = frame.bounding_box()
-            assert box and box["width"] > 100 and box["height"] > 50
-            # Start from the pool's initial state (the cells above moved the player).
-            page.get_by_role("button", name="reset").click()
-            page.wait_for_function(
-                "() => document.querySelector('.jaxwater-pool-status')?.parentElement"
-                ".innerText.includes('reset')",
-                timeout=20_000,
-            )
-            # Focus the frame with a click on its top edge (sky/floor side, away from water).
-            frame.click(position={"x": 5, "y": 5})
-            page.wait_for_timeout(500)
-            before = _status(page)
-            assert abs(before["x"]) < 0.5 and before["z"] == pytest.approx(-6.0, abs=0.5)
-            img_before = _png(frame.screenshot())
-            # --- keys move the player ------------------------------------------------------
-            page.keyboard.down("d")
-            page.wait_for_timeout(600)
-            page.keyboard.up("d")
-            page.keyboard.down("ArrowUp")
-            page.wait_for_timeout(600)
-            page.keyboard.up("ArrowUp")
-            page.wait_for_timeout(800)
-            after = _status(page)
-            # Still in the pool (x in [-7.5, 7.5], z in [-10, 10]) and so still in view.
-            assert abs(after["x"]) < 7.5 and abs(after["z"]) < 10, after
-            img_after = _png(frame.screenshot())
-            moved = np.hypot(after["x"] - before["x"], after["z"] - before["z"])
-            assert moved > 0.5, f"player did not move: {before} -> {after}"
-            assert after["frames"] > before["frames"]
-            # A rendered pool, not noise: smooth (small neighbour differences) with water blue.
-            for img in (img_before, img_after):
-                rough = np.abs(np.diff(img, axis=1)).mean()
-                blue = np.mean(img[..., 2] > img[..., 0] + 40)
-                assert rough < 25 and blue > 0.1, f"frame is not the pool: {rough=:.1f} {blue=:.2f}"
-            changed = np.abs(img_after - img_before).mean()
-            assert changed > 1.0, f"frame barely changed (mean abs diff {changed:.2f})"
-            page.screenshot(path=str(shots / "02_after_keys.png"))
-            # --- a click on the water pushes it there ----------------------------------------
-            frame.click(position={"x": box["width"] / 2, "y": box["height"] * 0.62})
-            page.wait_for_function(
-                "() => document.querySelector('.jaxwater-pool-status').parentElement"
-                ".innerText.includes('push at x=')",
-                timeout=20_000,
-            )
+        # --- what the page shows: frames per second and key to visible motion ---------------
+        fps = _lab.page_fps(page, 3.0)
+        lat = _lab.key_latencies(page, presses=6)
+        seen = lat[np.isfinite(lat)]
+        status = _status(page)
+        print(
+            f"\npage: {fps['fps']:.1f} frames/s decoded ({fps['frames']} frames, median interval "
+            f"{fps['interval_median_ms']:.0f} ms); status line says {status['page-fps']:.1f}; "
+            f"key to visible motion {np.round(lat).tolist()} ms, median "
+            f"{np.median(seen) if len(seen) else float('nan'):.0f} ms"
+        )
+        assert fps["fps"] >= MIN_PAGE_FPS, fps
+        assert status["page-fps"] > 0, "the status line does not show the page's frame rate"
+        assert len(seen) >= len(lat) - 1, f"the player's motion was not seen: {lat}"
+        assert np.median(seen) < MAX_MEDIAN_LATENCY_MS, lat
 
-            # --- a slider changes a parameter at once ----------------------------------------
-            spring = page.locator(".widget-slider", has_text="spring").first
-            assert spring.is_visible()
-            handle = spring.locator(".noUi-handle")
-            handle.click()
-            for _ in range(4):
-                page.keyboard.press("ArrowRight")
-            # wait for all four steps to reach the kernel (under load they arrive one by one:
-            # a wait for the first of them once saw 21.5 of the 22.0), then check the value
-            page.wait_for_function(
-                f"() => +document.querySelector('.jaxwater-pool-status').dataset.spring"
-                f" > {before['spring'] + 1.99}",
-                timeout=20_000,
-            )
-            assert _status(page)["spring"] == pytest.approx(before["spring"] + 2.0)
-            # --- an out-of-range value is refused with a message, the state stays ------------
-            damping = page.locator(".widget-slider", has_text="damping").first
-            damping.locator(".noUi-handle").click()
-            page.keyboard.press("End")  # 60 per second: damping * dt = 1.2 >= 1
-            page.wait_for_function(
-                "() => document.body.innerText.includes('refused')", timeout=20_000
-            )
-            assert _status(page)["damping"] == pytest.approx(before["damping"])
-            page.screenshot(path=str(shots / "03_refused.png"))
+        # --- a click on the water pushes it there ------------------------------------------
+        frame.click(position={"x": box["width"] / 2, "y": box["height"] * 0.62})
+        page.wait_for_function(
+            "() => document.querySelector('.jaxwater-pool-status').parentElement"
+            ".innerText.includes('push at x=')",
+            timeout=20_000,
+        )
 
-            # --- the pyvista view draws a canvas ----------------------------------------------
-            iframe = page.locator("iframe[src*='index.html']").first
-            iframe.scroll_into_view_if_needed()
-            canvas = page.frame_locator("iframe[src*='index.html']").locator("canvas").first
-            canvas.wait_for(state="visible", timeout=60_000)
-            cbox = canvas.bounding_box()
-            assert cbox and cbox["width"] > 100 and cbox["height"] > 100
-            page.wait_for_timeout(1500)
-            view = _png(iframe.screenshot())
-            assert view.std() > 10, "the pyvista view is blank"
-            page.screenshot(path=str(shots / "04_pyvista.png"))
-            print(f"ran all cells in {ran:.0f} s; whole test {time.monotonic() - t0:.0f} s")
-        finally:
-            ctx.close()
+        # --- a slider changes a parameter at once (log-scaled: each step a factor) ----------
+        spring = page.locator(".widget-slider", has_text="spring").first
+        assert spring.is_visible()
+        spring.locator(".noUi-handle").click()
+        for _ in range(4):
+            page.keyboard.press("ArrowRight")
+        page.wait_for_function(
+            f"() => +document.querySelector('.jaxwater-pool-status').dataset.spring"
+            f" > {before['spring'] * 1.08}",
+            timeout=20_000,
+        )
+        page.wait_for_timeout(500)
+        now = _status(page)["spring"]
+        assert before["spring"] * 1.08 < now < before["spring"] * 1.2, now
+        assert _readout(spring) == pytest.approx(now, rel=2e-3)
+        # --- an out-of-range value is refused with a message and the slider snaps back -------
+        damping = page.locator(".widget-slider", has_text="damping").first
+        damping.locator(".noUi-handle").click()
+        page.keyboard.press("End")  # 60 per second: damping * dt = 1.2 >= 1
+        page.wait_for_function("() => document.body.innerText.includes('refused')", timeout=20_000)
+        assert _status(page)["damping"] == pytest.approx(before["damping"])
+        page.wait_for_function(
+            "(v) => Math.abs(+[...document.querySelectorAll('.widget-slider')].find(e =>"
+            " e.innerText.includes('damping')).querySelector('.widget-readout').innerText - v)"
+            " < 1e-3",
+            arg=before["damping"],
+            timeout=20_000,
+        )
+        message = page.locator(".jaxwater-pool-status").first.locator("xpath=..").inner_text()
+        assert "dt=0.02 " in message and "0.0199999" not in message, message
+        page.screenshot(path=str(shots / "03_refused.png"))
+        # --- code moves the slider ---------------------------------------------------------
+        _kernel_exec(page, "pool.set_params(spring=10.0)")
+        page.wait_for_function(
+            "() => Math.abs([...document.querySelectorAll('.widget-slider')].find(e =>"
+            " e.innerText.includes('spring')).querySelector('.widget-readout').innerText - 10)"
+            " < 0.3",
+            timeout=20_000,
+        )
+        page.wait_for_timeout(1000)  # the slider's echo must not undo it
+        assert _status(page)["spring"] == pytest.approx(10.0)
+        assert _readout(spring) == pytest.approx(10.0, rel=0.03)
+
+        # --- the pyvista view draws a canvas ------------------------------------------------
+        iframe = page.locator("iframe[src*='index.html']").first
+        iframe.scroll_into_view_if_needed()
+        canvas = page.frame_locator("iframe[src*='index.html']").locator("canvas").first
+        canvas.wait_for(state="visible", timeout=60_000)
+        cbox = canvas.bounding_box()
+        assert cbox and cbox["width"] > 100 and cbox["height"] > 100
+        page.wait_for_timeout(1500)
+        view = _png(iframe.screenshot())
+        assert view.std() > 10, "the pyvista view is blank"
+        assert "Using wasm_dir" not in page.locator("body").inner_text()
+        page.screenshot(path=str(shots / "04_pyvista.png"))
+
+        # --- a page reload: the pool comes back, or the page says how to get it back --------
+        # (saved first, as Lab's autosave would have done: a reload reads the file)
+        page.evaluate("() => window.jupyterapp.commands.execute('docmanager:save')")
+        page.wait_for_function(
+            "() => !window.jupyterapp.shell.currentWidget.context.model.dirty", timeout=30_000
+        )
+        page.reload()
+        page.wait_for_function(_lab.KERNEL_IDLE, timeout=90_000)
+        page.wait_for_timeout(3000)
+        back = page.locator(".renderview-wrapper img")
+        note = page.locator(".jaxwater-pool-note")
+        if back.count():
+            back.first.scroll_into_view_if_needed()
+            _lab.install_probe(page)  # a new page: frames must stream to it again
+            page.wait_for_function("() => window.__pool.frames.length >= 5", timeout=30_000)
+            img = _png(back.first.screenshot())
+            assert img.std() > 10, "after the reload the pool is a blank frame"
+            how = "the pool is back and streaming"
+        else:
+            assert note.count() and "show()" in note.first.inner_text(), "pool gone, no note"
+            note.first.scroll_into_view_if_needed()
+            how = "the note says: " + note.first.inner_text()
+        page.screenshot(path=str(shots / "05_reloaded.png"))
+        print(f"after a reload {how}")
+        print(f"ran all cells in {ran:.0f} s; whole test {time.monotonic() - t0:.0f} s; {shots}")

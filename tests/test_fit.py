@@ -54,7 +54,8 @@ def _numpy_probe(test, p, n, u0=None, forces=None):
 
 @pytest.mark.parametrize("kind", ["landing", "release", "impact"])
 def test_settling_curves_match_numpy_reference(x64, kind):
-    test = SettlingTest(kind=kind, mass=2.0, duration=2.0, **SMALL)
+    # The NumPy reference pushes from a fixed point: the option, not the default.
+    test = SettlingTest(kind=kind, mass=2.0, duration=2.0, push="fixed", **SMALL)
     p = jw.WaterParams(spring=20.0, damping=5.0, force_offset=1.0, dt=0.02)
     n = test.n_steps(0.02)
     t, y = probe_curve(test, p, None, n)
@@ -74,7 +75,7 @@ def test_settling_curves_match_numpy_reference(x64, kind):
 
 def test_resting_state_closed_forms(x64):
     from jaxwater.demo import exact_resting_sag
-    from jaxwater.fit._settling import _landing_pushes
+    from jaxwater.fit._settling import _centre_push
 
     p = jw.WaterParams(spring=20.0, damping=5.0, force_offset=1.0, dt=0.02)
     test = SettlingTest(**SMALL)
@@ -85,11 +86,11 @@ def test_resting_state_closed_forms(x64):
     assert abs(20.0 * u - f / (1 + (1.0 + u) ** 2)) < 1e-9
     assert abs(u - exact_resting_sag(f, 20.0, 1.0)) < 1e-9
     # The resting state is a fixed point of the real step (every vertex, not only c).
-    nxt = jw.step(p, mesh, rest_fixed, _landing_pushes(f))
+    nxt = jw.step(p, mesh, rest_fixed, _centre_push(f))
     np.testing.assert_allclose(nxt.displacement, rest_fixed.displacement, atol=1e-12)
     np.testing.assert_allclose(nxt.velocity, 0.0, atol=1e-12)
     # The landing test settles at the same sag (full rollout, 10 s).
-    _, y = probe_curve_np(SettlingTest(duration=10.0, **SMALL), p)
+    _, y = probe_curve_np(SettlingTest(duration=10.0, push="fixed", **SMALL), p)
     assert abs(y[-1] - u) < 1e-5
 
 
@@ -141,7 +142,7 @@ def test_smooth_surrogates_tend_to_exact_and_have_true_gradients(x64):
         assert float(sm[k]) == pytest.approx(ex[k], rel=2e-3), k
     assert abs(float(sm["settling_time"]) - ex["settling_time"]) <= 0.021
 
-    test = SettlingTest(duration=3.0, **SMALL)
+    test = SettlingTest(duration=3.0, push="fixed", **SMALL)
 
     @jax.jit
     def surrogate(x):
@@ -199,11 +200,27 @@ def test_discrete_pole_start_beats_continuous_formulas():
 
 def test_closed_form_metrics_predict_the_landing_rollout():
     p = {"spring": 20.0, "damping": 5.0, "force_offset": 1.0, "dt": 0.02}
-    m = metrics.curve_metrics(*probe_curve_np(SettlingTest(**SMALL), jw.WaterParams(**p)))
-    pred = closed_form_metrics(SettlingTest(**SMALL), p)
+    fixed = SettlingTest(push="fixed", **SMALL)
+    m = metrics.curve_metrics(*probe_curve_np(fixed, jw.WaterParams(**p)))
+    pred = closed_form_metrics(fixed, p)
     assert pred["sag"] == pytest.approx(m["sag"], rel=1e-4)
     assert pred["period"] == pytest.approx(m["period"], rel=0.01)
     assert pred["overshoot"] == pytest.approx(m["overshoot"], abs=0.01)
+
+
+@pytest.mark.parametrize(
+    ("spring", "lo", "hi"),
+    [(80.0, 0.99, 1.0), (40.0, 0.98, 1.0), (20.0, 0.93, 0.99), (10.0, 0.5, 0.7)],
+)
+def test_recast_sag_is_linear_until_the_hit_face_tilts(spring, lo, hi):
+    # The default (re-cast) push: F / (spring (1 + o^2)) while the dent is shallow; deeper
+    # the hit face tilts and the rollout sags less (the _closed_form docstring's figures:
+    # 0.99 at F / spring 0.5, 0.96 at 1, 0.58 at 2). The start keeps the linear form.
+    p = {"spring": spring, "damping": 8.0, "force_offset": 1.0, "dt": 0.02}
+    test = SettlingTest(duration=12.0)
+    sag = metrics.curve_metrics(*probe_curve_np(test, jw.WaterParams(**p)))["sag"]
+    assert closed_form_metrics(test, p)["sag"] == pytest.approx(19.62 / (2 * spring))
+    assert lo <= sag / (19.62 / (2 * spring)) <= hi
 
 
 # ------------------------------------------------------------------------------ bad input
@@ -351,104 +368,66 @@ def test_settling_test_checks():
         SettlingTest(kind="release", push="recast")
 
 
-def test_enable_compilation_cache(tmp_path):
-    from jaxwater.fit import enable_compilation_cache
+@pytest.fixture
+def cache_restored():
+    """Whatever a test does to JAX's persistent cache, the folder is put back afterwards."""
+    from jax.experimental.compilation_cache import compilation_cache
 
     old = jax.config.jax_compilation_cache_dir
-    try:
-        folder = enable_compilation_cache(tmp_path / "cache")
-        assert folder.is_dir()
-        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "cache")
-    finally:
-        jax.config.update("jax_compilation_cache_dir", old)
-        _cache_off()
+    yield
+    compilation_cache.reset_cache()
+    jax.config.update("jax_compilation_cache_dir", old)
 
 
-def test_one_cache_folder_for_play_and_fit(tmp_path, monkeypatch):
+def test_enable_compilation_cache_keeps_compiled_programs_there(tmp_path, cache_restored):
+    from jaxwater.fit import enable_compilation_cache
+
+    folder = enable_compilation_cache(tmp_path / "a")
+    assert folder.is_dir()
+    assert jax.config.jax_compilation_cache_dir == str(tmp_path / "a")
+    jax.jit(lambda x: jnp.sin(x) * 3.0 + 1.0)(jnp.arange(7.0)).block_until_ready()
+    assert list((tmp_path / "a").iterdir())
+    # Called again with another folder, the next compiled program goes there.
+    enable_compilation_cache(tmp_path / "b")
+    jax.jit(lambda x: jnp.cos(x) * 5.0 - 2.0)(jnp.arange(9.0)).block_until_ready()
+    assert list((tmp_path / "b").iterdir())
+
+
+def test_one_cache_folder_for_play_and_fit(tmp_path, monkeypatch, cache_restored):
     from jaxwater.fit import _cache
     from jaxwater.play import _app
 
     monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
     monkeypatch.delenv("JAXWATER_CACHE_DIR", raising=False)
-    old = jax.config.jax_compilation_cache_dir
-    try:
-        jax.config.update("jax_compilation_cache_dir", None)
-        monkeypatch.setenv("JAXWATER_CACHE", str(tmp_path / "one"))
-        assert _cache.default_cache_dir() == tmp_path / "one"
-        assert _app.enable_compile_cache() == str(tmp_path / "one")
-        jax.config.update("jax_compilation_cache_dir", None)
-        assert _cache.enable_compilation_cache() == tmp_path / "one"
-        # the older name still works where the new one is not set
-        monkeypatch.delenv("JAXWATER_CACHE")
-        monkeypatch.setenv("JAXWATER_CACHE_DIR", str(tmp_path / "old"))
-        assert _cache.default_cache_dir() == tmp_path / "old"
-        # off: neither turns a cache on
-        jax.config.update("jax_compilation_cache_dir", None)
-        monkeypatch.setenv("JAXWATER_CACHE", "off")
-        assert _cache.enable_compilation_cache() is None
-        assert _app.enable_compile_cache() is None
-        assert jax.config.jax_compilation_cache_dir is None
-        # an explicit path is the caller's choice, off or not
-        assert _cache.enable_compilation_cache(tmp_path / "x") == tmp_path / "x"
-    finally:
-        jax.config.update("jax_compilation_cache_dir", old)
-        _cache_off()
-
-
-def _cache_off():
-    from jaxwater.fit import _cache
-
-    _cache._ENABLED = None
-    _cache._LOADED.clear()
-
-
-def test_fit_programs_are_exported_then_loaded_without_tracing(tmp_path):
-    """The start-up cache: a fit saves its traced programs (jax.export); with the in-memory
-    copies dropped (as in a new process) the next fit loads them from disk instead of
-    tracing, and gives the same result. A damaged entry is traced and written again."""
-    from jaxwater.fit import _cache, enable_compilation_cache, fit, target_from_dict
-
-    tg = target_from_dict(
-        {
-            "test": {"kind": "landing", "mass": 2.0, "duration": 3.0, **SMALL},
-            "target": {"sag": 0.4},
-            "free": {"spring": [5.0, 100.0], "damping": [0.5, 30.0]},
-        }
-    )
-    old = jax.config.jax_compilation_cache_dir
-    try:
-        enable_compilation_cache(tmp_path)
-        before = dict(_cache.STATS)
-        r1 = fit(tg, progress=False)
-        files = sorted((tmp_path / "exported").glob("*.jaxexport"))
-        assert r1.success and len(files) >= 2  # the solver and the fresh-rollout check
-        assert _cache.STATS["exported"] - before["exported"] == len(files)
-        _cache._LOADED.clear()
-        mid = dict(_cache.STATS)
-        r2 = fit(tg, progress=False)
-        assert _cache.STATS["traced"] == mid["traced"]  # nothing traced again
-        assert _cache.STATS["loaded"] - mid["loaded"] == len(files)
-        assert r2.params == r1.params
-        files[0].write_bytes(b"not an exported program")
-        _cache._LOADED.clear()
-        r3 = fit(tg, progress=False)
-        assert r3.params == r1.params
-        assert _cache.STATS["traced"] == mid["traced"] + 1
-        assert files[0].read_bytes() != b"not an exported program"
-    finally:
-        jax.config.update("jax_compilation_cache_dir", old)
-        _cache_off()
+    jax.config.update("jax_compilation_cache_dir", None)
+    monkeypatch.setenv("JAXWATER_CACHE", str(tmp_path / "one"))
+    assert _cache.default_cache_dir() == tmp_path / "one"
+    assert _app.enable_compile_cache() == str(tmp_path / "one")
+    jax.config.update("jax_compilation_cache_dir", None)
+    assert _cache.enable_compilation_cache() == tmp_path / "one"
+    # the older name still works where the new one is not set
+    monkeypatch.delenv("JAXWATER_CACHE")
+    monkeypatch.setenv("JAXWATER_CACHE_DIR", str(tmp_path / "old"))
+    assert _cache.default_cache_dir() == tmp_path / "old"
+    # off: neither turns a cache on
+    jax.config.update("jax_compilation_cache_dir", None)
+    monkeypatch.setenv("JAXWATER_CACHE", "off")
+    assert _cache.enable_compilation_cache() is None
+    assert _app.enable_compile_cache() is None
+    assert jax.config.jax_compilation_cache_dir is None
+    # an explicit path is the caller's choice, off or not
+    assert _cache.enable_compilation_cache(tmp_path / "x") == tmp_path / "x"
 
 
 @pytest.mark.parametrize(
     ("kind", "offset"), [("landing", 1.2), ("release", 1.2), ("impact", 1.2), ("landing", 0.0)]
 )
 def test_probe_curve_forward_sensitivities_are_exact(x64, kind, offset):
-    """The fixed-push probe curve's hand-derived JVP (state and tangents in one scan) equals
-    jax's own derivative of the plain rollout and central differences, for all four
-    parameters; reverse mode works through it. offset 0 puts the centre vertex on the push
-    point (the |d| -> 0 branch of Eq. 1)."""
-    test = SettlingTest(kind=kind, mass=2.0, duration=1.0, **SMALL)
+    """The fixed-push probe curve equals the package's `rollout` under the same pushes, and
+    its forward and reverse derivatives equal jax's derivative of that rollout and central
+    differences, for all four parameters. offset 0 puts the centre vertex on the push point
+    (the |d| -> 0 branch of Eq. 1)."""
+    test = SettlingTest(kind=kind, mass=2.0, duration=1.0, push="fixed", **SMALL)
     mesh = test.mesh()
     idx = mesh.nearest_vertex(0.0, 0.0)
     n = 50
@@ -495,7 +474,7 @@ def test_probe_curve_forward_sensitivities_are_exact(x64, kind, offset):
 def test_free_dt_model_masks_the_curve_to_the_duration():
     # With dt free the solver runs the steps of the smallest dt and masks samples past the
     # duration; its exact metrics must equal jaxwater.metrics on the cut curve of each dt.
-    from jaxwater.fit import _fit as F
+    from jaxwater.fit import _solve as F
     from jaxwater.fit import target_from_dict
 
     tg = target_from_dict(
@@ -521,21 +500,46 @@ def test_free_dt_model_masks_the_curve_to_the_duration():
             assert float(v) == pytest.approx(want[k], rel=2e-3), (p, k)
 
 
-def test_result_names_match_optimistix_and_fit_imports_stay_light():
-    import subprocess
-    import sys
+def test_result_names_are_optimistix_names():
+    import re
 
     import optimistix as optx
 
-    from jaxwater.fit._fit import _result_name
+    from jaxwater.fit._solve import RESULT_NAMES, result_name
 
-    names = {int(i._value): n for n, i in optx.RESULTS._name_to_item.items()}
-    assert all(_result_name(code) == name for code, name in names.items())
-    assert names[0] == "successful"
-    # A fit whose programs come from the start-up cache needs neither at import.
+    for name in RESULT_NAMES:
+        assert result_name(getattr(optx.RESULTS, name)) == name
+    # Every entry optimistix documents (its docstring lists them) has its name here.
+    documented = re.findall(r"^- `(\w+)`", optx.RESULTS.__doc__, re.M)
+    assert "successful" in documented
+    assert set(documented) <= set(RESULT_NAMES)
+
+
+def test_one_pass_jacobian_is_the_jacobian(x64):
+    from jaxwater.fit._solve import one_pass_jacobian
+
+    def fn(z, args):
+        return jnp.stack([jnp.sin(z[0]) * z[1], z[0] ** 2 + args["c"] * z[1], jnp.exp(z[1])])
+
+    args = {"c": jnp.array(3.0)}
+    z = jnp.array([0.4, -1.3])
+    wrapped = one_pass_jacobian(fn)
+    np.testing.assert_allclose(wrapped(z, args), fn(z, args), rtol=1e-15)
+    want = jax.jacfwd(fn)(z, args)
+    np.testing.assert_allclose(jax.jacfwd(wrapped)(z, args), want, rtol=1e-14)
+    _, lin = jax.linearize(lambda x: wrapped(x, args), z)  # how optimistix's LM calls it
+    np.testing.assert_allclose(lin(jnp.array([1.0, 2.0])), want @ jnp.array([1.0, 2.0]))
+
+
+def test_fit_cli_and_package_imports_stay_light():
+    import subprocess
+    import sys
+
+    # `jaxwater fit --help` imports the package and the CLI module only.
     code = (
-        "import sys, jaxwater.fit._fit, jaxwater.fit._closed_form; "
-        "print(sorted(m for m in ('optimistix', 'scipy.optimize') if m in sys.modules))"
+        "import sys, jaxwater.fit, jaxwater.fit._cli, jaxwater.fit._closed_form; "
+        "print(sorted(m for m in ('optimistix', 'lineax', 'scipy', 'matplotlib') "
+        "if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

@@ -1,5 +1,5 @@
-"""The fit's solver parts: the LAPACK-free small QR, the Levenberg-Marquardt stop when the
-Gauss-Newton step can gain nothing more, and a second process's light start-up."""
+"""The fit's solver parts: optimistix's Levenberg-Marquardt with the fit's stopping rule, and
+JAX's persistent compilation cache across processes."""
 
 from __future__ import annotations
 
@@ -9,58 +9,12 @@ import textwrap
 
 import jax
 import jax.numpy as jnp
-import lineax as lx
 import numpy as np
 import optimistix as optx
 import pytest
 
-from jaxwater.fit._fit import levenberg_marquardt
-from jaxwater.fit._small_qr import householder, lstsq, min_norm, small_qr_solver
-
-
-@pytest.mark.parametrize("shape", [(7, 1), (12, 2), (503, 3), (40, 4), (4, 4)])
-def test_small_qr_matches_numpy(x64, shape):
-    rng = np.random.default_rng(shape[0] * 10 + shape[1])
-    a = rng.standard_normal(shape) * np.logspace(0, 3, shape[1])  # columns of unlike scale
-    b = rng.standard_normal(shape[0])
-    x = np.asarray(lstsq(jnp.asarray(a), jnp.asarray(b)))
-    np.testing.assert_allclose(x, np.linalg.lstsq(a, b, rcond=None)[0], rtol=1e-10, atol=1e-12)
-    c = rng.standard_normal(shape[1])
-    y = np.asarray(min_norm(jnp.asarray(a), jnp.asarray(c)))
-    np.testing.assert_allclose(y, np.linalg.pinv(a.T) @ c, rtol=1e-9, atol=1e-12)
-    vs, r = householder(jnp.asarray(a))
-    q_t_a = np.asarray(a)
-    for v in vs:
-        v = np.asarray(v)
-        q_t_a = q_t_a - 2.0 * np.outer(v, v @ q_t_a)
-    np.testing.assert_allclose(q_t_a[: shape[1]], np.asarray(r), atol=1e-9 * np.abs(a).max())
-    np.testing.assert_allclose(q_t_a[shape[1] :], 0.0, atol=1e-9 * np.abs(a).max())
-
-
-def test_small_qr_zero_column_and_bad_shape(x64):
-    a = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
-    x = np.asarray(lstsq(jnp.asarray(a), jnp.asarray([1.0, 2.0, 3.0])))
-    np.testing.assert_allclose(x, [1.0, 0.0], atol=1e-12)  # the zero column's unknown is 0
-    with pytest.raises(ValueError, match="tall"):
-        householder(jnp.ones((2, 3)))
-
-
-def test_small_qr_as_a_lineax_solver(x64):
-    rng = np.random.default_rng(3)
-    a = rng.standard_normal((30, 3))
-    b = rng.standard_normal(30)
-    op = lx.MatrixLinearOperator(jnp.asarray(a))
-    sol = lx.linear_solve(op, jnp.asarray(b), small_qr_solver())
-    ref = lx.linear_solve(op, jnp.asarray(b), lx.QR())
-    np.testing.assert_allclose(np.asarray(sol.value), np.asarray(ref.value), rtol=1e-10)
-    # The transposed (wide) system: least-norm solution, as lineax's QR gives it.
-    c = jnp.asarray(rng.standard_normal(3))
-    sol_t = lx.linear_solve(op.T, c, small_qr_solver())
-    ref_t = lx.linear_solve(op.T, c, lx.QR())
-    np.testing.assert_allclose(np.asarray(sol_t.value), np.asarray(ref_t.value), rtol=1e-9)
-    # And it differentiates (lineax's linear_solve JVP uses the transpose).
-    g = jax.grad(lambda s: jnp.sum(lx.linear_solve(op, s * b, small_qr_solver()).value))(1.0)
-    np.testing.assert_allclose(float(g), float(np.sum(np.linalg.lstsq(a, b, rcond=None)[0])))
+import jaxwater as jw
+from jaxwater.fit._solve import levenberg_marquardt
 
 
 def _decay_problem(noise, seed=0):
@@ -77,31 +31,74 @@ def _decay_problem(noise, seed=0):
 
 
 @pytest.mark.parametrize("start", [(0.3, 0.1), (4.0, 3.0), (1.0, 2.0)])
-def test_lm_gain_stop_ends_at_the_same_optimum_in_fewer_steps(start):
-    """A fit whose optimum keeps a residual (noise): optimistix's own stop chases round-off;
-    the gain stop ends as soon as no step can lower the loss, at the same optimum."""
+def test_lm_stop_ends_at_the_tight_optimum(start):
+    """A fit whose optimum keeps a residual (noise), in float32: the fit's tolerances end at
+    the optimum of tight ones, in no more steps, where no step can gain any more."""
     res = _decay_problem(0.05)
     y0 = jnp.asarray(start, jnp.float32)
     ours = optx.least_squares(res, levenberg_marquardt(), y0, max_steps=200, throw=False)
-    plain = optx.least_squares(
-        res, optx.LevenbergMarquardt(rtol=1e-5, atol=1e-6), y0, max_steps=200, throw=False
+    tight = optx.least_squares(
+        res, levenberg_marquardt(rtol=1e-5, atol=1e-6), y0, max_steps=200, throw=False
     )
     assert ours.result == optx.RESULTS.successful
-    np.testing.assert_allclose(np.asarray(ours.value), np.asarray(plain.value), rtol=2e-4)
-    assert int(ours.stats["num_steps"]) <= int(plain.stats["num_steps"])
+    np.testing.assert_allclose(np.asarray(ours.value), np.asarray(tight.value), rtol=2e-4)
+    assert int(ours.stats["num_steps"]) <= int(tight.stats["num_steps"])
     # At the stop no Gauss-Newton step gains more than float32 resolves (NumPy, float64),
-    # and the loss is the plain LM's to 1e-6.
+    # and the loss is the tight fit's to 1e-6.
     f = np.asarray(res(ours.value, None), float)
     jac = np.asarray(jax.jacfwd(lambda p: res(p, None))(ours.value), float)
     step = np.linalg.lstsq(jac, f, rcond=None)[0]
     assert np.sum((jac @ step) ** 2) <= 1e-5 * np.sum(f * f)
-    f_plain = np.asarray(res(plain.value, None), float)
-    assert np.sum(f * f) <= np.sum(f_plain * f_plain) * (1 + 1e-6)
+    f_tight = np.asarray(res(tight.value, None), float)
+    assert np.sum(f * f) <= np.sum(f_tight * f_tight) * (1 + 1e-6)
 
 
-def test_lm_gain_stop_does_not_stop_short_of_an_exact_fit(x64):
-    """Zero-residual optimum: the Gauss-Newton model promises all of the loss until the
-    fit is exact, so the gain stop never ends it early; it reaches the truth."""
+@pytest.mark.parametrize("push", ["fixed", "recast"])
+def test_lm_stop_on_a_noisy_settling_curve_saves_the_steps_that_chase_round_off(push):
+    """The fit's own problem (a landing curve with 2 % noise, float32, bounded transform):
+    with the push at a fixed point, tolerances of 1e-5 / 1e-6 take about twice the steps to
+    the same optimum; under the pool's rule (re-cast, the default) they reach it in the same
+    number of steps, so the fit's tolerances cost nothing there either."""
+    import equinox as eqx
+
+    from jaxwater._water import _params_from
+    from jaxwater.fit import SettlingTest, probe_curve, probe_curve_np
+    from jaxwater.fit._solve import one_pass_jacobian
+
+    test = SettlingTest(kind="landing", mass=2.0, duration=10.0, pool=(4.0, 4.0), push=push)
+    mesh = test.mesh()
+    _, y = probe_curve_np(test, jw.WaterParams(30.0, 4.0, 1.0, 0.02))
+    y = y + 0.02 * np.max(np.abs(y)) * np.random.default_rng(4).standard_normal(y.shape)
+    lo, hi = jnp.array([5.0, 0.5]), jnp.array([100.0, 30.0])
+
+    def theta(z):
+        return lo * (hi / lo) ** jax.nn.sigmoid(z)
+
+    def res(z, _):
+        s, c = theta(z)
+        p = _params_from(s, c, jnp.float32(1.0), jnp.float32(0.02))
+        depth = probe_curve(test, p, mesh, len(y) - 1, checked=False)[1]
+        return (depth - jnp.asarray(y, jnp.float32)) / float(np.max(np.abs(y)))
+
+    res = one_pass_jacobian(res)
+    f = np.log(np.array([12.0, 10.0]) / np.array([5.0, 0.5])) / np.log(np.array([20.0, 60.0]))
+    z0 = jnp.asarray(np.log(f / (1 - f)), jnp.float32)
+
+    def solve(solver):
+        run = eqx.filter_jit(lambda z: optx.least_squares(res, solver, z, max_steps=100))
+        sol = run(z0)
+        r = np.asarray(res(sol.value, None), float)
+        return np.asarray(theta(sol.value)), int(sol.stats["num_steps"]), np.sum(r * r)
+
+    p, n, loss = solve(levenberg_marquardt())
+    p_tight, n_tight, loss_tight = solve(levenberg_marquardt(rtol=1e-5, atol=1e-6))
+    np.testing.assert_allclose(p, p_tight, rtol=1e-5)
+    assert loss <= loss_tight * (1 + 1e-6)
+    assert n <= (0.7 if push == "fixed" else 1.0) * n_tight, (n, n_tight)
+
+
+def test_lm_stop_does_not_stop_short_of_an_exact_fit(x64):
+    """Zero-residual optimum: the fit's tolerances still reach the truth."""
     res = _decay_problem(0.0)
     sol = optx.least_squares(
         res, levenberg_marquardt(), jnp.asarray([0.3, 0.1]), max_steps=200, throw=False
@@ -122,20 +119,17 @@ _SECOND = textwrap.dedent(
         "free": {"spring": [5.0, 100.0], "damping": [0.5, 30.0]},
     })
     r = jf.fit(tg, progress=False)
-    from jaxwater.fit import _cache
-    heavy = sorted(m for m in ("optimistix", "lineax", "scipy.linalg") if m in sys.modules)
-    print(repr((r.params["spring"], r.params["damping"], _cache.STATS["traced"], heavy)))
+    print(repr((r.params["spring"], r.params["damping"], r.success)))
     """
 )
 
 
-def test_second_process_loads_the_fit_without_tracing_or_heavy_imports(tmp_path):
-    """The start-up cache end to end, in real processes: the first fills it; the second
-    traces nothing and imports neither optimistix nor scipy.linalg (the exported programs
-    hold no custom calls, so JAX's LAPACK set-up is skipped), and fits the same."""
+def test_second_process_finds_every_fit_program_in_the_persistent_cache(tmp_path):
+    """JAX's persistent compilation cache end to end, in real processes: the first fills it;
+    the second compiles nothing new (it adds no entry) and fits the same."""
     import ast
 
-    outs = []
+    outs, entries = [], []
     for _ in range(2):
         p = subprocess.run(
             [sys.executable, "-c", _SECOND, str(tmp_path)],
@@ -145,7 +139,7 @@ def test_second_process_loads_the_fit_without_tracing_or_heavy_imports(tmp_path)
             timeout=600,
         )
         outs.append(ast.literal_eval(p.stdout.strip().splitlines()[-1]))
-    (s1, d1, traced1, _), (s2, d2, traced2, heavy2) = outs
-    assert traced1 >= 2 and traced2 == 0
-    assert heavy2 == []
-    assert (s2, d2) == (s1, d1)
+        entries.append(sorted(f.name for f in tmp_path.rglob("*") if f.is_file()))
+    assert len(entries[0]) >= 3  # the solver, the fresh-rollout check, ...
+    assert entries[1] == entries[0]
+    assert outs[1] == outs[0] and outs[0][2] is True

@@ -5,8 +5,8 @@ Compiling a solver is the cost here (10-50 s each; running one is about a second
 tests share solves and compiled programs: every metric target here has the test and free
 set of the shipped looks (landing, m = 2, 6 s, paper pool; spring and damping), so one
 compiled solver serves the metric batch, its restarts, the CLI runs and the shipped looks;
-the curve starts run as one batch that the shipped curve look reuses. Batches pad to sizes
-already compiled (see `_fit._bucket`). Test order matters for speed only.
+the curve starts share the compiled solver that the shipped curve look reuses. Test order
+matters for speed only.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ REACHABLE = [
     ("overshoot+settling", {"overshoot": 0.10, "settling_time": 1.5}),
     ("sag+settling", {"sag": 0.4, "settling_time": 1.5}),
     ("sag+overshoot", {"sag": 0.3, "overshoot": 0.05}),
-    ("sag+period", {"sag": 0.25, "period": 1.2}),
+    ("sag+period", {"sag": 0.25, "period": 1.1}),  # under the pool's rule: spring ~39
     ("peak+overshoot", {"peak": 0.5, "overshoot": 0.2}),
 ]
 # 90 % overshoot and settling in 0.5 s: no (spring, damping) in the box does both.
@@ -78,6 +78,19 @@ def test_metric_targets_are_reached_on_a_fresh_rollout(metric_fits, name):
             assert abs(m[k] - v) <= 0.01 * v, (k, m[k])
     for k, (lo, hi) in BOX.items():
         assert lo < r.params[k] < hi
+
+
+def test_fit_from_a_start_on_a_bound_reaches_the_look():
+    # Notebook 06's "fit from here" with the damping slider at its minimum (the box's lower
+    # bound) and spring 15: that start swings past the duration. It used to end stuck at the
+    # bound and call a still-swinging curve "reached"; now the start begins inside the box,
+    # unsettled curves rank last, and the jelly look is found (the shared compiled solver).
+    tg = load_target(FITTING / "jelly.toml")
+    (r,) = fit_batch([tg], [{"spring": 15.0, "damping": 0.2}], progress=False)
+    assert r.success and r.settled and r.stuck == {}, r.table()
+    rec = json.loads((FITTING / "jelly.json").read_text())
+    for k in tg.free:
+        assert r.params[k] == pytest.approx(rec["params"][k], rel=0.01), k
 
 
 def test_unreachable_target_says_so_and_returns_the_closest(metric_fits, tmp_path):
@@ -140,7 +153,7 @@ def test_curve_is_recovered_within_1_percent_from_far_starts(noisy_curve, tmp_pa
         '[target]\ncurve = "c.csv"\n[free]\nspring = [5.0, 100.0]\ndamping = [0.5, 30.0]\n'
     )
     tg = load_target(toml)
-    # The box's corners and edge midpoints: the far starts, all in one vmapped solve.
+    # The box's corners and edge midpoints: the far starts, one compiled solver for all.
     starts = [
         {"spring": s, "damping": d}
         for s, d in [
@@ -172,7 +185,8 @@ def test_shipped_looks_refit_to_their_stored_results(tmp_path, capsys):
 
     from jaxwater import cli
 
-    tomls = sorted(FITTING.glob("*.toml"))
+    # The pool look compiles its own (slower) solver: test_fit_pool.py refits it.
+    tomls = [p for p in sorted(FITTING.glob("*.toml")) if load_target(p).test.kind != "pool"]
     assert {p.stem for p in tomls} >= {
         "calm_lake",
         "jelly",
@@ -234,7 +248,7 @@ def test_cli_unreachable_exits_1_keeps_previous_result_and_plots(noisy_curve, tm
     assert failed["success"] is False and failed["params"]["spring"] > 7.9  # pressed on the bound
     text = capsys.readouterr().out
     assert "NOT reached" in text and "curve not matched inside the bounds" in text
-    assert "spring at its upper bound 8" in text
+    assert "spring stuck at its upper bound 8" in text
     im = np.asarray(Image.open(png).convert("RGB"), dtype=float)
     assert im.shape[0] > 300 and im.shape[1] > 800
     assert im.std() > 20  # a drawn figure, not a blank canvas

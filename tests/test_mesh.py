@@ -63,12 +63,14 @@ def test_surface_follows_sideways_displacement():
     disp = jnp.stack([0.1 * jnp.sin(r[:, 2]), 0.3 * jnp.cos(r[:, 0]), jnp.zeros(r.shape[0])], 1)
     pos = r + disp
     xq, zq = 0.7, -0.4
-    h, _ = jw.surface_at(mesh, pos, xq, zq, iterations=4)
-    # the true surface point above (xq, zq) has rest x0 with x0 + 0.1 sin(zq) = xq
+    h, _ = jw.surface_at(mesh, pos, xq, zq)
+    # the true surface point above (xq, zq) has rest x0 with x0 + 0.1 sin(zq) = xq; the mesh
+    # is linear between vertices 0.25 apart (error <= 0.3 * 0.25^2 / 8 = 2.3e-3)
     x0 = xq - 0.1 * np.sin(zq)
-    assert abs(float(h) - 0.3 * np.cos(x0)) < 2e-3
-    h0, _ = jw.surface_at(mesh, pos, xq, zq, iterations=0)
-    assert abs(float(h0) - 0.3 * np.cos(x0)) > abs(float(h) - 0.3 * np.cos(x0))
+    assert abs(float(h) - 0.3 * np.cos(x0)) < 2.4e-3
+    # off the grid the ray meets no water
+    h_out, _ = jw.surface_at(mesh, pos, 10.0, 0.0)
+    assert np.isnan(float(h_out))
 
 
 @pytest.mark.parametrize(

@@ -1,19 +1,19 @@
 """Tests of jaxwater.render: a real Mesa EGL context (llvmpipe), pixels measured on frames.
 
-Reference images live in tests/images (made by ``python tests/test_render.py --update``).
+Reference images live in tests/images (made by ``python tests/test_render.py --update``),
+drawn from the stored frames of `_render_frames`.
 """
 
 from __future__ import annotations
 
-import itertools
 import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
+from _render_frames import IMAGES, pool_frame
 
 import jaxwater as jw
 from jaxwater import compare
@@ -21,7 +21,6 @@ from jaxwater import render as R
 
 pytestmark = pytest.mark.gl
 
-IMAGES = Path(__file__).parent / "images"
 W, H = 320, 180
 
 
@@ -32,12 +31,9 @@ def renderer():
     r.release()
 
 
-def _frame(renderer, spring=20.0, camera="three_quarter", bodies_off=False, **kw):
-    s = R.example_scene(spring=spring)
-    bodies = None if bodies_off else s["bodies"]
-    return renderer.render(
-        s["vertices"], s["mesh"], s["t"], s["waves"], bodies, camera=camera, **kw
-    )
+def _frame(renderer, spring=20, camera="three_quarter", bodies_off=False):
+    f = pool_frame(spring)
+    return renderer.render(f, camera, bodies=None if bodies_off else f.bodies)
 
 
 def _load(name):
@@ -54,14 +50,14 @@ def test_matches_reference_image(renderer, camera):
     assert img.shape == ref.shape == (H, W, 3) and img.dtype == np.uint8
     s = compare.ssim(img, ref)
     print(f"SSIM fresh vs reference ({camera}): {s:.4f}")
-    assert s >= 0.98
+    assert s >= 0.995
 
 
 def test_spring_change_lowers_ssim(renderer):
     ref = _load("pool_spring20_three_quarter.png")
     same = compare.ssim(_frame(renderer), ref)
-    soft = _frame(renderer, spring=10.0)
-    stiff = _frame(renderer, spring=40.0)
+    soft = _frame(renderer, spring=10)
+    stiff = _frame(renderer, spring=40)
     s_10_40 = compare.ssim(soft, stiff)
     s_ref_10 = compare.ssim(ref, soft)
     print(
@@ -82,7 +78,7 @@ def test_deep_water_is_darker_than_shallow():
     mesh = jw.grid_mesh((15.0, 20.0), 0.5)
     style = R.Style(specular=0.0, normal_strength=0.0, refraction=0.0)
     with R.Renderer(W, H, floor=R.Floor(depth=6.0, shore=9.0), style=style) as r:
-        img = r.render(np.asarray(mesh.rest), mesh, camera="top")
+        img = r.render(np.asarray(mesh.rest), "top", mesh=mesh)
         cam = R.Camera.top(mesh.bounds, W / H)
         # shore towards -z: shallow near z = -8 (floor ~ -1.1), deep at z = +6 (floor -6)
         (cs, rs), (cd, rd) = r.project([[0.0, 0.0, -7.0], [0.0, 0.0, 6.0]], cam).round().astype(int)
@@ -111,8 +107,8 @@ def test_foam_at_the_water_line_around_a_half_submerged_body():
     style = R.Style(specular=0.0)
     with R.Renderer(640, 360, style=style) as r:
         cam = R.Camera.three_quarter(mesh.bounds, 640 / 360)
-        with_body = r.render(np.asarray(mesh.rest), mesh, bodies=_half_submerged_box(), camera=cam)
-        without = r.render(np.asarray(mesh.rest), mesh, camera=cam)
+        with_body = r.render(np.asarray(mesh.rest), cam, mesh=mesh, bodies=_half_submerged_box())
+        without = r.render(np.asarray(mesh.rest), cam, mesh=mesh)
         (c, row), (c2, row2) = (
             r.project([[0.0, 0.0, 0.0], [-3.5, 0.0, -5.0]], cam).round().astype(int)
         )
@@ -140,7 +136,7 @@ def test_ripple_layer_brighter_near_a_moving_body(renderer):
     }
     for k in range(25):  # the body moves along +x at 5 units / s
         body["position"][0, 0] = -3.0 + 0.2 * k
-        renderer.render(np.asarray(mesh.rest), mesh, t=0.04 * k, bodies=body, ripples=rip)
+        renderer.render(R.Frame(np.asarray(mesh.rest), mesh, 0.04 * k, None, body, rip))
     layer = renderer.ripple_layer()
     x0, z0, sx, sz = renderer.ripple_rect
     rows, cols = layer.shape
@@ -177,7 +173,7 @@ def _symmetric_top(renderer_kwargs, push_x):
     )
     style = R.Style(specular=0.0, sun_dir=(0.0, 1.0, 0.0), normal_strength=0.0, refraction=0.0)
     with R.Renderer(W, H, style=style, **renderer_kwargs) as r:
-        img = r.render((rest + u).astype(np.float32), mesh, camera="top")
+        img = r.render((rest + u).astype(np.float32), "top", mesh=mesh)
         cam = R.Camera.top(mesh.bounds, W / H)
         (ca, ra), (cb, rb) = r.project([[-6.5, 0, -9.0], [6.5, 0, 9.0]], cam).round().astype(int)
     return img[ra : rb + 1, ca : cb + 1].astype(np.float64)  # inside the pool, off the walls
@@ -197,387 +193,113 @@ def test_top_view_is_symmetric_for_a_symmetric_scene():
 
 @pytest.mark.parametrize("fresh", [True, False])
 def test_shader_wave_heights_match_the_solver(renderer, fresh):
-    s = R.example_scene(spring=20.0)
+    f = pool_frame()
     waves = jw.Waves([0.34, 0.1], [1.0, -0.7], [1.0, 0.4], [1.0, 2.3], [0.0, 0.5])
     # a fresh renderer (nothing drawn yet) and the shared one (frames drawn before)
     r = R.Renderer(32, 18) if fresh else renderer
+    v = f.vertices
     for t in (0.0, 1.7, 12.3):
-        got = r.water_positions(s["vertices"], s["mesh"], t, waves)
-        v = s["vertices"]
+        got = r.water_positions(f, t=t, waves=waves)
         want_y = v[:, 1] + np.asarray(jw.wave_height(waves, v[:, 0], v[:, 2], t))
         np.testing.assert_allclose(got[:, [0, 2]], v[:, [0, 2]], atol=1e-6)
         err = np.abs(got[:, 1] - want_y).max()
         assert err < 2e-5, (t, err)
+        # and the renderer's NumPy sum (ripples, viz) is the same sum
+        mine = R.wave_height_np(waves.as_arrays(), v[:, 0], v[:, 2], t)
+        np.testing.assert_allclose(mine, want_y - v[:, 1], atol=2e-6)
     # and no waves: the vertices pass through unchanged
-    got = r.water_positions(s["vertices"], s["mesh"], 3.0, None)
-    np.testing.assert_allclose(got, s["vertices"], atol=1e-6)
+    got = r.water_positions(f, t=3.0, waves=None)
+    np.testing.assert_allclose(got, v, atol=1e-6)
     if fresh:
         r.release()
 
 
-def _moving_pool_frames(r, camera, n=8):
-    s = R.example_scene()
-    rip = R.Ripples(seed=0)
-    out = []
-    for k in range(n):  # the bodies move 0.3 units a frame: rings spawn and spread
-        b = dict(s["bodies"])
-        b["position"] = s["bodies"]["position"] + np.array([0.3 * k, 0, 0.1 * k], np.float32)
-        out.append(r.render(s["vertices"], s["mesh"], s["t"] + 0.1 * k, s["waves"], b, camera, rip))
-    return out
-
-
-def _moving_pool_args(camera, n=8):
-    """The frames of _moving_pool_frames as render_frames dicts (their own Ripples)."""
-    s = R.example_scene()
-    rip = R.Ripples(seed=0)
+def _moving_pool(n=8):
+    """Frames of the pool whose bodies move 0.3 units a frame (rings spawn and spread)."""
+    f = pool_frame(ripples=R.Ripples(seed=0))
     for k in range(n):
-        b = dict(s["bodies"])
-        b["position"] = s["bodies"]["position"] + np.array([0.3 * k, 0, 0.1 * k], np.float32)
-        yield dict(
-            vertices=s["vertices"],
-            mesh=s["mesh"],
-            t=s["t"] + 0.1 * k,
-            waves=s["waves"],
-            bodies=b,
-            camera=camera,
-            ripples=rip,
-        )
+        b = dict(f.bodies, position=f.bodies["position"] + np.float32([0.3 * k, 0, 0.1 * k]))
+        yield R.Frame.of(f, t=f.t + 0.1 * k, bodies=b)
 
 
-# (the variant sort at this size is forced by a patch the helper process does not see: the
-# helper's frames are checked with the sort at 1280x720 in the next test)
-@pytest.mark.parametrize(("sort", "processes"), [(False, 1), (True, 1), (False, 2)])
 @pytest.mark.parametrize("camera", ["three_quarter", "top"])
-def test_render_frames_gives_the_frames_of_render(renderer, camera, sort, processes, monkeypatch):
-    # A sequence overlaps each frame's drawing with the last one's rasterising, in two
-    # alternating sets of targets (processes=1), or renders every other frame in a helper
-    # process, its ripples advanced here (2; automatic above 640x360); every frame must be the
-    # one render() gives, bit
-    # for bit (with the variant sort too, whose index buffer changes between frames).
-    from jaxwater.render import _renderer
-
-    if sort:
-        monkeypatch.setattr(_renderer, "_CULL_MIN_PIXELS", 0)
-    one = _moving_pool_frames(renderer, camera)
-    seq = list(renderer.render_frames(_moving_pool_args(camera), processes=processes))
+def test_render_frames_gives_the_frames_of_render(renderer, camera):
+    # a sequence is render() of each frame, in order, each its own array; dicts of a
+    # Frame's fields (and a camera) work too
+    one = [renderer.render(f, camera).copy() for f in _moving_pool()]
+    seq = list(renderer.render_frames(_moving_pool(), camera))
+    dicts = [{**vars(f), "camera": camera} for f in _moving_pool()]
     assert len(seq) == len(one) == 8
-    for a, b in zip(one, seq, strict=True):
-        assert b.shape == (H, W, 3) and b.dtype == np.uint8
-        assert np.array_equal(a, b)
-    assert len({f.ctypes.data for f in seq}) == len(seq)  # each frame its own buffer
-    assert not np.array_equal(seq[0], seq[-1])  # (the bodies moved)
-    # and the renderer is back to single frames afterwards
-    assert np.array_equal(_moving_pool_frames(renderer, camera, n=3)[-1], one[2])
-
-
-@pytest.mark.parametrize("processes", [1, 2])
-def test_render_frames_from_a_generator_that_refills_its_arrays(renderer, processes):
-    # A simulation loop may hand out the same arrays every step, refilled in place; the
-    # sequence reads frames ahead of the ones it has given back (and sends some to its
-    # helper), so it must not keep views of them: the frames are render()'s.
-    want = _moving_pool_frames(renderer, "three_quarter")
-
-    def refilled():
-        v = b = None
-        for f in _moving_pool_args("three_quarter"):
-            if v is None:
-                v, b = f["vertices"].copy(), {k: np.array(a) for k, a in f["bodies"].items()}
-            v[...] = f["vertices"]
-            for k, a in f["bodies"].items():
-                b[k][...] = a
-            yield dict(f, vertices=v, bodies=b)
-
-    got = list(renderer.render_frames(refilled(), processes=processes))
-    assert all(np.array_equal(a, b) for a, b in zip(want, got, strict=True))
-
-
-def test_render_frames_two_processes_stopped_early(renderer):
-    # The helper has up to two frames queued or done; a sequence stopped early collects
-    # them, and the next sequence and render() go on as if nothing was pending.
-    want = _moving_pool_frames(renderer, "top")
-    for stop in (0, 1, 2, 5):
-        for k, f in enumerate(renderer.render_frames(_moving_pool_args("top"), processes=2)):
-            assert np.array_equal(f, want[k])
-            if k == stop:
-                break
-        assert renderer._helper.pending == 0
-    assert np.array_equal(_moving_pool_frames(renderer, "top", n=2)[1], want[1])
-    again = list(renderer.render_frames(_moving_pool_args("top", n=5), processes=2))
-    assert all(np.array_equal(a, b) for a, b in zip(want, again))
-
-
-def test_render_frames_helper_process_at_full_size_and_its_lifetime():
-    # At 1280x720 (where the water's triangles are sorted into shader variants) the helper
-    # process's frames are render()'s too; it is kept between sequences, a borrowed context
-    # keeps to one process, a bad `processes` names the allowed values, and release() stops
-    # the helper.
-    with R.Renderer(1280, 720) as r:
-        want = [r.render(**a) for a in _moving_pool_args("three_quarter", n=4)]
-        got = list(r.render_frames(_moving_pool_args("three_quarter", n=4)))  # (2: automatic)
-        helper = r._helper
-        assert helper is not None and helper.alive
-        assert all(np.array_equal(a, b) for a, b in zip(want, got, strict=True))
-        again = list(r.render_frames(_moving_pool_args("three_quarter", n=3)))
-        assert r._helper is helper and all(np.array_equal(a, b) for a, b in zip(want, again))
-        borrowed = R.Renderer(1280, 720, ctx=r.ctx)
-        try:
-            mine = list(borrowed.render_frames(_moving_pool_args("three_quarter", n=2)))
-            assert borrowed._helper is None
-            assert all(np.array_equal(a, b) for a, b in zip(want, mine))
-        finally:
-            borrowed.release()
-        with pytest.raises(ValueError, match="processes must be 1, 2 or None"):
-            r.render_frames([], processes=3)
-    assert not helper.alive and r._helper is None
-
-
-def test_render_frames_without_a_gl_library_to_flush_with(renderer, monkeypatch):
-    # where no libGL / libOpenGL loads, a sequence flushes by clearing a 1x1 framebuffer:
-    # the same frames
-    from jaxwater.render import _renderer
-
-    want = _moving_pool_frames(renderer, "top", n=4)
-    calls = []
-    monkeypatch.setattr(_renderer, "_gl_flush", lambda: calls.append(1))
-    got = list(renderer.render_frames(_moving_pool_args("top", n=4), processes=1))
-    # (per frame: once after its opaque pass, once after its water pass)
-    assert len(calls) == 8 and hasattr(renderer.ctx, "_jaxwater_flush_fbo")
-    assert all(np.array_equal(a, b) for a, b in zip(want, got, strict=True))
-
-
-def test_render_frames_beside_another_renderer_and_closed_early(renderer):
-    # the caller may draw with another renderer (its own context) between frames, and may
-    # stop early: the renderer is usable again at once
-    want = _moving_pool_frames(renderer, "three_quarter")
-    other = R.Renderer(W, H)
-    try:
-        got, others = [], []
-        for k, f in enumerate(renderer.render_frames(_moving_pool_args("three_quarter"))):
-            got.append(f)
-            others.append(other.render(*_plain(), camera="top"))
-            if k == 4:
-                break
-        assert all(np.array_equal(a, b) for a, b in zip(want[:5], got, strict=True))
-        assert all(np.array_equal(o, others[0]) for o in others)
-    finally:
-        other.release()
-    assert np.array_equal(_moving_pool_frames(renderer, "three_quarter", n=1)[0], want[0])
-
-
-def test_render_frames_bad_input_and_calls_during_a_sequence(renderer):
-    v, mesh = _plain()
-    with pytest.raises(TypeError, match="frame 0 must be a dict"):
-        list(renderer.render_frames([v]))
-    with pytest.raises(TypeError, match="frame 1 needs 'vertices'.*got \\['speed'"):
-        list(renderer.render_frames([dict(vertices=v, mesh=mesh), dict(speed=1)]))
-    with pytest.raises(ValueError, match="vertices must be finite"):
-        list(renderer.render_frames([dict(vertices=np.full_like(v, np.nan), mesh=mesh)]))
-    frames = renderer.render_frames(dict(vertices=v, mesh=mesh) for _ in range(3))
-    first = next(frames)
-    with pytest.raises(RuntimeError, match="Renderer.render: this Renderer is rendering a seq"):
-        renderer.render(v, mesh)
-    with pytest.raises(RuntimeError, match="already rendering a sequence"):
-        renderer.render_frames([])
-    rest = list(frames)
-    assert len(rest) == 2 and all(np.array_equal(first, f) for f in rest)
-    assert np.array_equal(renderer.render(v, mesh), first)  # a failed sequence leaves it usable
-
-
-@pytest.mark.parametrize("path", ["copy", "draw"])
-@pytest.mark.parametrize("camera", ["three_quarter", "top"])
-def test_the_copy_and_eye_depth_are_restored_only_where_bodies_were(
-    renderer, camera, path, monkeypatch
-):
-    # Each frame puts the floor back under the opaque pass's colour copy and eye depth only
-    # inside the rectangle the last frame's bodies (in the same targets) could cover. With
-    # bodies that jump about, vanish, leave the screen and pass behind the camera, the frames
-    # must be those of a renderer that puts back every pixel every frame, bit for bit.
-    # It copies the rectangles (glCopyImageSubData), or where that does not load draws them.
-    from jaxwater.render import _renderer
-
-    copies = []
-    if path == "copy":
-        fn = _renderer._gl_copy_image()
-        assert fn is not None and renderer.ctx.version_code >= 430
-
-        def counted(*args):
-            copies.append(args[12:14])
-            fn(*args)
-
-        monkeypatch.setattr(_renderer, "_gl_copy_image", lambda: counted)
-    else:
-        monkeypatch.setattr(_renderer, "_gl_copy_image", lambda: None)
-
-    s = R.example_scene()
-    far = {"top": [0.0, 0.0, 60.0], "three_quarter": [0.0, 80.0, 0.0]}[camera]
-
-    def frames():
-        rng = np.random.default_rng(0)
-        for k in range(12):
-            b = {key: np.array(v) for key, v in s["bodies"].items()}
-            b["position"] = b["position"] + rng.uniform(-4, 4, (3, 3)) * [1.0, 0.2, 1.0]
-            b["active"] = np.array([k % 4 != 1, k != 6, k % 3 != 2])
-            if k == 8:
-                b["position"][0] = far  # off the screen (three_quarter: behind the camera)
-            yield dict(vertices=s["vertices"], mesh=s["mesh"], t=s["t"], bodies=b, camera=camera)
-
-    rects = []
-    spy = _renderer.Renderer._bodies_rects
-
-    def record(self, bodies):
-        rects.append(spy(self, bodies))
-        return rects[-1]
-
-    monkeypatch.setattr(_renderer.Renderer, "_bodies_rects", record)
-    one = [renderer.render(**f) for f in frames()]
-    seq = list(renderer.render_frames(frames()))
-    full = []
-    for f in frames():
-        for slot in renderer._slots:
-            slot["floor_key"] = None  # the floor counts as new: every pixel is put back
-        full.append(renderer.render(**f))
-    for a, b, c in zip(full, one, seq, strict=True):
+    for a, b, c in zip(one, seq, renderer.render_frames(dicts), strict=True):
         assert np.array_equal(a, b) and np.array_equal(a, c)
-    area = [0 if r is None else sum(w * h for _, _, w, h in r) for r in rects[:12]]
-    print(
-        f"{camera}: restored rectangles (share of the frame) {np.round(np.divide(area, W * H), 2)}"
-    )
-    assert bool(copies) == (path == "copy")  # colour and eye depth, each rectangle
-    assert 0 < min(a for a in area if a) and max(area) <= W * H
-    assert (W * H in area) == (camera == "three_quarter")  # behind the camera: all of it
-    assert sum(a < 0.5 * W * H for a in area) >= 6  # mostly a part of the frame
-
-
-def test_a_frame_stopped_before_its_water_pass_leaves_no_body_behind(renderer, monkeypatch):
-    # A frame that stops between its opaque and water passes (an error, an interrupt) must
-    # still have its bodies taken out of the refracted copy and the eye depth for the next
-    # frame (the slot's rectangles to restore are found right after the bodies are drawn).
-    s = R.example_scene()
-    plain = dict(vertices=s["vertices"], mesh=s["mesh"], t=s["t"], waves=s["waves"])
-    want = renderer.render(**plain)
-    ranges = renderer._variant_ranges
-
-    def interrupted(*args, **kwargs):
-        raise KeyboardInterrupt
-
-    for bodies in (s["bodies"], None):
-        monkeypatch.setattr(renderer, "_variant_ranges", interrupted)
-        with pytest.raises(KeyboardInterrupt):
-            renderer.render(**plain, bodies=s["bodies"])
-        monkeypatch.setattr(renderer, "_variant_ranges", ranges)
-        if bodies is not None:  # a frame with the bodies elsewhere, then one without
-            b = dict(bodies, position=bodies["position"] + np.float32([3.0, 0.0, 3.0]))
-            renderer.render(**plain, bodies=b)
-        assert np.array_equal(renderer.render(**plain), want)
+    assert len({f.ctypes.data for f in seq}) == len(seq)
+    assert not np.array_equal(seq[0], seq[-1])  # (the bodies moved)
+    with pytest.raises(TypeError, match="frame 0 must be a Frame or a dict"):
+        list(renderer.render_frames([f.vertices for f in _moving_pool(1)]))
 
 
 @pytest.mark.parametrize("camera", ["three_quarter", "top"])
 def test_shader_variants_leave_the_pixels_unchanged(renderer, camera, monkeypatch):
-    # Triangles are drawn with the foam / ripple terms left out where _cull shows they are
-    # 0; the frame must be the one the full shader on every triangle gives, bit for bit.
-    # (This renderer is small enough to skip the sort, see the next test: force it here.)
+    # Large frames draw each water triangle with the foam / ripple terms left out where
+    # _cull shows they are 0; the frames must be those of the full shader everywhere, bit
+    # for bit (forced here at this small size, which draws the full shader).
     from jaxwater.render import _renderer
 
-    monkeypatch.setattr(_renderer, "_CULL_MIN_PIXELS", 0)
+    assert renderer.width * renderer.height <= _renderer.VARIANTS_MIN_PIXELS
     seen = []
+    classes = _renderer.water_variants
 
-    def spy(*args, **kwargs):
-        cls = classes(*args, **kwargs)
-        seen.append(np.bincount(cls, minlength=4))
-        return cls
+    def spy(*args):
+        seen.append(np.bincount(classes(*args), minlength=4))
+        return classes(*args)
 
-    classes = _renderer.water_classes
-    monkeypatch.setattr(_renderer, "water_classes", spy)
-    split = _moving_pool_frames(renderer, camera)
-    monkeypatch.setattr(_renderer, "water_classes", lambda *a, **k: np.full_like(spy(*a, **k), 3))
-    full = _moving_pool_frames(renderer, camera)
-    for a, b in zip(split, full, strict=True):
+    monkeypatch.setattr(_renderer, "water_variants", spy)
+    full = [renderer.render(f, camera).copy() for f in _moving_pool()]
+    assert not seen  # (small frames: no sort)
+    monkeypatch.setattr(_renderer, "VARIANTS_MIN_PIXELS", 0)
+    split = [renderer.render(f, camera).copy() for f in _moving_pool()]
+    # and a frame without rings, after frames whose rings filled the ripple layer
+    split.append(renderer.render(pool_frame(), camera).copy())
+    monkeypatch.setattr(_renderer, "VARIANTS_MIN_PIXELS", 10**9)
+    full.append(renderer.render(pool_frame(), camera))
+    for a, b in zip(full, split, strict=True):
         assert np.array_equal(a, b)
-    counts = np.sum(seen[: len(split)], axis=0)
-    print(f"{camera}: triangles plain / foam / ripples / both over 8 frames: {counts}")
+    counts = np.sum(seen, axis=0)
+    print(f"{camera}: triangles plain / foam / ripples / both over 9 frames: {counts}")
     assert counts[0] > 0.3 * counts.sum()  # the split does leave work out
-    assert counts[2] + counts[3] > 0  # and rings were live
+    assert counts[2] + counts[3] > 0 and counts[1] + counts[3] > 0  # rings and foam were drawn
 
 
-def test_water_draws_cover_every_triangle_ripple_variants_first(renderer, monkeypatch):
-    # The water's draws (a shader variant each) together draw every triangle once, those
-    # that read the ripple layer first (so no draw waits for the rest of the water to be
-    # rasterised, see Renderer._water_pass); a frame on its own flushes after each draw, a
-    # sequence only once at its end (llvmpipe blocks when its command batches run out).
-    from jaxwater.render import _renderer
-
-    monkeypatch.setattr(_renderer, "_CULL_MIN_PIXELS", 0)
-    seen, flushes = [], []
-    water_pass = renderer._water_pass
-
-    def spy(v, ranges, indices, flush_each=False):
-        seen.append((list(ranges), flush_each, len(flushes)))
-        water_pass(v, ranges, indices, flush_each=flush_each)
-        seen[-1] += (len(flushes),)
-
-    real = _renderer._gl_flush()
-    assert real is not None  # (this machine's libGL; the fallback is tested above)
-    monkeypatch.setattr(_renderer, "_gl_flush", lambda: lambda: (flushes.append(1), real()))
-    monkeypatch.setattr(renderer, "_water_pass", spy)
-    _moving_pool_frames(renderer, "three_quarter")
-    n_single = len(seen)
-    list(renderer.render_frames(_moving_pool_args("three_quarter"), processes=1))
-    n_tris = 3 * len(renderer._tris)
-    for k, (ranges, flush_each, f0, f1) in enumerate(seen):
-        spans = sorted((first, first + count) for *_, first, count in ranges)
-        assert spans[0][0] == 0 and spans[-1][1] == n_tris
-        assert all(a[1] == b[0] for a, b in itertools.pairwise(spans))
-        reads = [rip for _, rip, _, _ in ranges]
-        assert reads == sorted(reads, reverse=True)  # the ripple variants first
-        assert flush_each == (k < n_single)
-        assert f1 - f0 == (len(ranges) if flush_each else 0)
-    assert any(any(rip for _, rip, _, _ in s[0]) for s in seen)  # rings were live
-    assert any(len(s[0]) >= 3 for s in seen)
+def test_frame_fields_as_keywords_are_the_frame(renderer):
+    f = pool_frame()
+    a = renderer.render(f).copy()
+    b = renderer.render(f.vertices, mesh=f.mesh, t=f.t, waves=f.waves, bodies=f.bodies).copy()
+    c = renderer.render({"vertices": f.vertices, "bodies": f.bodies}, t=f.t, waves=f.waves)
+    assert np.array_equal(a, b) and np.array_equal(a, c)
+    # waves as the arrays of `Waves.as_arrays` draw the same
+    assert np.array_equal(a, renderer.render(f, waves=f.waves.as_arrays()))
+    assert not np.array_equal(a, renderer.render(f, bodies=None))
 
 
-@pytest.mark.parametrize("camera", ["three_quarter", "top"])
-def test_small_frames_skip_the_variant_sort_with_the_same_pixels(renderer, camera, monkeypatch):
-    # Up to _CULL_MIN_PIXELS the water is drawn unsorted with the full shader (the sort's
-    # CPU time is more than it saves there): the frames are the sorted ones, bit for bit,
-    # also a frame without ripples after frames whose rings filled the ripple layer.
-    from jaxwater.render import _renderer
-
-    assert renderer.width * renderer.height <= _renderer._CULL_MIN_PIXELS
-    calls = []
-    classes = _renderer.water_classes
-
-    def spy(*args, **kwargs):
-        calls.append(1)
-        return classes(*args, **kwargs)
-
-    monkeypatch.setattr(_renderer, "water_classes", spy)
-    s = R.example_scene()
-
-    def frames():
-        out = _moving_pool_frames(renderer, camera)
-        return [*out, renderer.render(s["vertices"], s["mesh"], s["t"], s["waves"], camera=camera)]
-
-    unsorted = frames()
-    assert not calls
-    monkeypatch.setattr(_renderer, "_CULL_MIN_PIXELS", 0)
-    sorted_ = frames()
-    assert calls
-    for a, b in zip(unsorted, sorted_, strict=True):
-        assert np.array_equal(a, b)
-
-
-@pytest.mark.parametrize("camera", ["three_quarter", "top"])
-def test_culling_the_bodies_back_faces_leaves_the_pixels_unchanged(renderer, camera):
-    # bodies are drawn with back faces culled; render() draws upside down (winding mirrored),
-    # draw() does not, and test_draw_into_a_given_framebuffer_matches_render covers that side
-    culled = _frame(renderer, camera=camera)
-    renderer._cull_bodies = False
-    try:
-        full = _frame(renderer, camera=camera)
-    finally:
-        renderer._cull_bodies = True
-    assert np.array_equal(culled, full)
-    assert not np.array_equal(culled, _frame(renderer, camera=camera, bodies_off=True))
+def test_bodies_that_leave_a_frame_leave_nothing_behind(renderer):
+    # Each frame starts from the floor drawn once per camera (a copy of its targets): bodies
+    # that jump about, vanish, leave the screen and pass behind the camera leave nothing in
+    # the next frame, which is that of a fresh renderer.
+    f = pool_frame()
+    rng = np.random.default_rng(0)
+    frames = []
+    for k in range(8):
+        b = {key: np.array(v) for key, v in f.bodies.items()}
+        b["position"] = b["position"] + rng.uniform(-4, 4, (3, 3)) * [1.0, 0.2, 1.0]
+        b["active"] = np.array([k % 4 != 1, k != 6, k % 3 != 2])
+        if k == 5:
+            b["position"][0] = [0.0, 80.0, 0.0]  # behind the three-quarter camera
+        frames.append(R.Frame.of(f, bodies=b))
+    for camera in ("three_quarter", "top"):
+        got = [renderer.render(x, camera).copy() for x in frames]
+        for x, img in zip(frames, got, strict=True):
+            with R.Renderer(W, H) as fresh:
+                assert np.array_equal(img, fresh.render(x, camera))
 
 
 def test_render_returns_rgb_rows_top_first_without_a_copy(renderer):
@@ -589,9 +311,9 @@ def test_render_returns_rgb_rows_top_first_without_a_copy(renderer):
 
 
 def test_waves_move_the_rendered_surface(renderer):
-    s = R.example_scene(spring=20.0)
-    a = renderer.render(s["vertices"], s["mesh"], 0.0, s["waves"], camera="top")
-    b = renderer.render(s["vertices"], s["mesh"], 0.0, None, camera="top")
+    f = pool_frame()
+    a = renderer.render(f, "top", t=0.0, bodies=None).copy()
+    b = renderer.render(f, "top", t=0.0, bodies=None, waves=None)
     assert compare.ssim(a, b) < 0.97
 
 
@@ -599,22 +321,22 @@ def test_kept_camera_and_wave_uniforms_follow_every_change():
     # The renderer sets its camera and wave uniforms only when the camera (name, pool,
     # flip) or the Waves object changes: a renderer that switches cameras, waves, meshes and
     # render/draw between frames gives the frames a fresh renderer gives for each.
-    s = R.example_scene(spring=20.0)
+    f = pool_frame()
     other = jw.Waves([0.15], [0.5], [1.0], [2.0])  # another wave than the paper's
     small = jw.grid_mesh((10.0, 12.0), 0.5)
     flat = np.asarray(small.rest, np.float32)
     cases = [
-        dict(camera="three_quarter", waves=s["waves"]),
-        dict(camera="top", waves=s["waves"]),
+        dict(camera="three_quarter", waves=f.waves),
+        dict(camera="top", waves=f.waves),
         dict(camera="top", waves=other),
         dict(camera="top", waves=None),
         dict(camera="three_quarter", waves=other, vertices=flat, mesh=small),
-        dict(camera="three_quarter", waves=s["waves"]),
+        dict(camera="three_quarter", waves=f.waves),
     ]
 
     def frame(r, case):
-        v, m = case.get("vertices", s["vertices"]), case.get("mesh", s["mesh"])
-        return r.render(v, m, s["t"], case["waves"], s["bodies"], camera=case["camera"])
+        v, m = case.get("vertices", f.vertices), case.get("mesh", f.mesh)
+        return r.render(R.Frame(v, m, f.t, case["waves"], f.bodies), case["camera"])
 
     with R.Renderer(W, H) as kept:
         got = []
@@ -622,7 +344,7 @@ def test_kept_camera_and_wave_uniforms_follow_every_change():
             got.append(frame(kept, case).copy())
             fbo = kept.ctx.simple_framebuffer((W, H))
             fbo.use()  # a draw (not flipped) between renders
-            kept.draw(s["vertices"], s["mesh"], s["t"], other, None, camera="top")
+            kept.draw(R.Frame.of(f, waves=other, bodies=None), "top")
             fbo.release()
     for case, img in zip(cases, got, strict=True):
         with R.Renderer(W, H) as fresh:
@@ -630,65 +352,30 @@ def test_kept_camera_and_wave_uniforms_follow_every_change():
     assert not np.array_equal(got[0], got[1]) and not np.array_equal(got[1], got[2])
 
 
-def test_draw_into_a_given_framebuffer_matches_render(renderer):
-    s = R.example_scene()
-    img = renderer.render(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"])
+@pytest.mark.parametrize("camera", ["three_quarter", "top"])
+def test_draw_into_a_given_framebuffer_matches_render(renderer, camera):
+    # draw() is not upside down (a window's framebuffer is bottom row first): the bodies'
+    # winding and the refraction's screen direction are mirrored back
+    f = pool_frame()
+    img = renderer.render(f, camera).copy()
     fbo = renderer.ctx.simple_framebuffer((W, H))
     fbo.use()
-    renderer.draw(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"])
+    renderer.draw(f, camera)
     drawn = np.frombuffer(fbo.read(components=3, alignment=1), np.uint8).reshape(H, W, 3)
     fbo.release()
     # a window's framebuffer is bottom row first
     assert np.abs(drawn[::-1].astype(int) - img).max() <= 2
 
 
-def test_drawing_ahead_shows_each_frame_one_turn_later(renderer):
-    # jaxwater.play's loop: start frame k, show frame k - 1, finish frame k. Each frame shown
-    # must be the one draw() gives for the same inputs, also across the two sets of targets.
-    fbo = renderer.ctx.simple_framebuffer((W, H))
-
-    def read():
-        return np.frombuffer(fbo.read(components=3, alignment=1), np.uint8).reshape(H, W, 3)
-
-    args = list(_moving_pool_args("three_quarter", n=5))
-    want = []
-    for a in _moving_pool_args("three_quarter", n=5):  # (a fresh Ripples)
-        renderer.draw(**a, framebuffer=fbo)
-        want.append(read())
-    with pytest.raises(RuntimeError, match="present: no finished frame"):
-        renderer.present(fbo)
-    with pytest.raises(RuntimeError, match="finish_ahead: no frame started"):
-        renderer.finish_ahead()
-    shown = []
-    for k, a in enumerate(args):
-        renderer.draw_ahead(**a)
-        if k == 0:
-            with pytest.raises(RuntimeError, match="the frame before was not finished"):
-                renderer.draw_ahead(**a)
-            assert not renderer.has_frame
-        else:
-            renderer.present(fbo)
-            shown.append(read())
-        renderer.finish_ahead()
-        assert renderer.has_frame
-    renderer.present(fbo)
-    shown.append(read())
-    fbo.release()
-    assert len(shown) == len(want)
-    for a, b in zip(want, shown, strict=True):
-        assert np.array_equal(a, b)
-    assert not np.array_equal(shown[0], shown[-1])
-
-
 def test_draw_into_a_larger_framebuffer_stretches_the_frame(renderer):
     # Dynamic resolution (jaxwater.play): a framebuffer twice the renderer's size gets the
     # frame stretched over all of it by a linear-filtered full-screen pass.
-    s = R.example_scene()
-    img = renderer.render(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"]).astype(int)
+    f = pool_frame()
+    img = renderer.render(f).astype(int)
     fbo = renderer.ctx.simple_framebuffer((2 * W, 2 * H))
     fbo.use()
     fbo.clear(0.0, 0.0, 0.0, 1.0)
-    renderer.draw(s["vertices"], s["mesh"], s["t"], s["waves"], s["bodies"], framebuffer=fbo)
+    renderer.draw(f, framebuffer=fbo)
     a = np.frombuffer(fbo.read(components=3, alignment=1), np.uint8)
     stretched = a.reshape(2 * H, 2 * W, 3)[::-1].astype(int)
     fbo.release()
@@ -718,24 +405,25 @@ def test_draw_into_a_larger_framebuffer_stretches_the_frame(renderer):
 def test_existing_context_is_used(renderer):
     other = R.Renderer(64, 48, ctx=renderer.ctx)
     assert other.ctx is renderer.ctx
-    img = other.render(*_plain())
+    v, mesh = _plain()
+    img = other.render(v, mesh=mesh)
     assert img.shape == (48, 64, 3) and img.std() > 5
     other.release()  # frees its own objects only: the shared context keeps working
-    assert renderer.render(*_plain()).std() > 5
+    assert renderer.render(v, mesh=mesh).std() > 5
 
 
 def test_two_headless_renderers_interleave(renderer):
     # each owns a standalone context; every call makes its own current
     v, mesh = _plain()
-    a = renderer.render(v, mesh, camera="top")
+    a = renderer.render(v, "top", mesh=mesh).copy()
     other = R.Renderer(W, H)
-    b = other.render(v, mesh, camera="top")
-    c = renderer.render(v, mesh, camera="top")
+    b = other.render(v, "top", mesh=mesh).copy()
+    c = renderer.render(v, "top", mesh=mesh).copy()
     other.release()
-    d = renderer.render(v, mesh, camera="top")
+    d = renderer.render(v, "top", mesh=mesh)
     assert np.array_equal(a, b) and np.array_equal(a, c) and np.array_equal(a, d)
     with pytest.raises(RuntimeError, match="released"):
-        other.render(v, mesh)
+        other.render(v, mesh=mesh)
 
 
 def _plain():
@@ -745,7 +433,7 @@ def _plain():
 
 def test_any_mesh_size_and_the_module_level_render():
     mesh = jw.grid_mesh((6.0, 4.0), 0.25)
-    img = R.render(np.asarray(mesh.rest), mesh, camera="top", width=96, height=64)
+    img = R.render(np.asarray(mesh.rest), "top", width=96, height=64, mesh=mesh)
     assert img.shape == (64, 96, 3)
     # the pool fills the middle of the top view: water colour (blue above red)
     mid = img[28:36, 40:56].reshape(-1, 3).mean(0)
@@ -799,7 +487,7 @@ def test_png_gif_mp4_open_with_the_right_sizes(tmp_path, renderer):
 
     mesh = jw.grid_mesh((15.0, 20.0), 0.5)
     frames = [
-        renderer.render(np.asarray(mesh.rest), mesh, t=0.1 * k, waves=jw.Waves.paper())
+        renderer.render(np.asarray(mesh.rest), mesh=mesh, t=0.1 * k, waves=jw.Waves.paper()).copy()
         for k in range(12)
     ]
     png = R.save_png(tmp_path / "f.png", frames[0])
@@ -870,22 +558,28 @@ def test_bad_frame_inputs(renderer):
     bad = v.copy()
     bad[5, 1] = np.nan
     with pytest.raises(ValueError, match="vertices must be finite; 1 of 1271"):
-        renderer.render(bad, mesh)
+        renderer.render(bad, mesh=mesh)
     with pytest.raises(ValueError, match=r"vertices must have shape \(V, 3\)"):
-        renderer.render(v[:-1], mesh)
+        renderer.render(v[:-1], mesh=mesh)
     with pytest.raises(ValueError, match="camera must be one of"):
-        renderer.render(v, mesh, camera="side")
+        renderer.render(v, "side", mesh=mesh)
     with pytest.raises(TypeError, match="camera must be one of"):
-        renderer.render(v, mesh, camera=3)
+        renderer.render(v, 3, mesh=mesh)
     with pytest.raises(ValueError, match="t must be finite"):
-        renderer.render(v, mesh, t=float("inf"))
+        renderer.render(v, mesh=mesh, t=float("inf"))
+    with pytest.raises(TypeError, match="mesh must be a jaxwater Mesh"):
+        renderer.render(v, mesh="pool")
+    with pytest.raises(ValueError, match="waves: at most 8 components"):
+        renderer.render(v, mesh=mesh, waves={k: np.ones(9) for k in jw.Waves.paper().as_arrays()})
     body = _half_submerged_box()
     with pytest.raises(ValueError, match="kind"):
-        renderer.render(v, mesh, bodies={**body, "kind": np.array([5])})
+        renderer.render(v, mesh=mesh, bodies={**body, "kind": np.array([5])})
     with pytest.raises(ValueError, match=r"bodies\['position'\] must have shape"):
-        renderer.render(v, mesh, bodies={**body, "position": np.zeros((2, 3))})
+        renderer.render(v, mesh=mesh, bodies={**body, "position": np.zeros((2, 3))})
     with pytest.raises(ValueError, match="missing"):
-        renderer.render(v, mesh, bodies={"kind": np.array([0])})
+        renderer.render(v, mesh=mesh, bodies={"kind": np.array([0])})
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        renderer.render(v, mesh=mesh, speed=1.0)
     with pytest.raises(ValueError, match="Camera.fov_y"):
         R.Camera(eye=(0, 5, 5), fov_y=0.0)
     with pytest.raises(ValueError, match="Floor.depth"):
@@ -927,6 +621,35 @@ def test_no_opengl_gives_a_clear_error(env, why):
     assert "ERROR:" in out.stdout, (why, out.stdout)
     msg = out.stdout
     assert "libegl1" in msg and "libgl1-mesa-dri" in msg and "EGL" in msg
+
+
+def test_render_imports_only_the_layers_below_it():
+    # jaxwater.render only draws arrays: among the package's modules it may import only
+    # _mesh, _waves, _io, compare and _kinds, and its own modules import no circle.
+    import ast
+    from pathlib import Path
+
+    root = Path(R.__file__).parent
+    allowed = {"_mesh", "_waves", "_io", "compare", "_kinds"}
+    graph = {}
+    for path in sorted(root.glob("*.py")):
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 2:
+                assert (node.module or "").split(".")[0] in allowed, (path.name, node.module)
+            elif isinstance(node, ast.ImportFrom) and node.level == 1:
+                deps |= {node.module} if node.module else {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom | ast.Import):
+                names = [node.module] if isinstance(node, ast.ImportFrom) else []
+                names += [] if isinstance(node, ast.ImportFrom) else [a.name for a in node.names]
+                assert not any(n and n.startswith("jaxwater") for n in names), (path.name, names)
+        graph[path.stem] = {d for d in deps if (root / f"{d}.py").exists()}
+
+    def reaches(a, b, seen=()):
+        return any(d == b or (d not in seen and reaches(d, b, (*seen, d))) for d in graph[a])
+
+    assert "_renderer" in graph and "_passes" in graph
+    assert not [m for m in graph if reaches(m, m)]
 
 
 def _update_references():  # pragma: no cover - run by hand

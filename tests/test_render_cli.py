@@ -27,6 +27,7 @@ def test_render_experiments_writes_the_figures(tmp_path, capsys):
             "0.5",
             "--fps",
             "10",
+            "--no-close-up",  # (its own test below)
         ]
     )
     assert rc == 0
@@ -51,6 +52,50 @@ def test_render_experiments_writes_the_figures(tmp_path, capsys):
     np.testing.assert_allclose(np.diag(vals), 1.0)
     assert (vals < 1.0).sum() == 30
     assert "rendered 6 experiments" in capsys.readouterr().out
+    assert "close_up_dent.png" not in names and "The dent, close up" not in readme
+
+
+def test_render_close_up_writes_the_comparison(tmp_path, capsys):
+    # `jaxwater render close-up`: springs 10, 20, 40, the body at rest at one place, one
+    # camera; a short settle keeps it quick (the renders use 5 s)
+    rc = cli.main(
+        ["render", "close-up", "--out", str(tmp_path), "--width", "96", "--height", "54"]
+        + ["--seconds", "1"]
+    )
+    assert rc == 0
+    out = capsys.readouterr().out
+    vals = {}
+    for line in out.splitlines():
+        if line.startswith("close-up SSIM spring"):
+            pair, v = line.removeprefix("close-up SSIM spring ").split(": ")
+            vals[pair] = float(v)
+    assert set(vals) == {"10 vs 40", "20 vs 40", "10 vs 20"}
+    assert all(0 < v < 1 for v in vals.values())
+    with Image.open(tmp_path / "close_up_dent.png") as im:
+        assert im.width > 3 * 96 and im.height > 54  # three tiles plus labels
+    assert {p.name for p in tmp_path.iterdir()} == {"close_up_dent.png"}
+
+
+def test_close_up_index_section_says_what_was_measured(tmp_path):
+    from jaxwater import figures
+
+    near = {
+        "files": {"close_up_dent": tmp_path / "close_up_dent.png"},
+        "ssim": {(10.0, 40.0): 0.5, (20.0, 40.0): 0.61, (10.0, 20.0): 0.57},
+        "position": {10.0: np.array([0.01, 0.05, 0.0]), 20.0: np.zeros(3), 40.0: np.zeros(3)},
+        "seconds": 5.0,
+        "body": "small",
+    }
+    text = " ".join(figures._close_up_section(near, lambda k: "9 KiB").split())
+    assert "spring 10 vs 40 0.500, 20 vs 40 0.610, 10 vs 20 0.570" in text
+    assert "within 0.010 units" in text and "y = +0.05, +0.00, +0.00" in text
+    assert figures._close_up_section(None, None) == ""
+
+
+def test_render_close_up_bad_input(tmp_path, capsys):
+    rc = cli.main(["render", "close-up", "--out", str(tmp_path), "--seconds", "-1"])
+    assert rc == 2
+    assert "seconds must be in (0, 60]" in capsys.readouterr().err
 
 
 def test_render_cli_bad_input(tmp_path, capsys):

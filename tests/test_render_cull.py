@@ -1,8 +1,7 @@
 """Tests of jaxwater.render._cull: which water triangles get the foam / ripple shader terms.
 
-No OpenGL: the classes against brute-force geometry, and the compiled form (numba) against
-the numpy rule. That the split leaves the rendered pixels unchanged is tested on real frames
-in test_render.py.
+No OpenGL: the classes against brute-force geometry. That the split leaves the rendered
+pixels unchanged is tested on real frames in test_render.py.
 """
 
 from __future__ import annotations
@@ -211,71 +210,3 @@ def test_ripple_cells_cover_every_overlapping_triangle():
     assert got[overlap(0.0)].all()  # conservative: every overlapping triangle reads the layer
     assert not got[~overlap(cell)].any()  # and none more than a cell away
     assert 0.05 < got.mean() < 0.9
-
-
-def test_the_compiled_classes_are_the_reference_bit_for_bit():
-    # water_classes runs the rule compiled (numba); water_classes_reference is the same rule
-    # in numpy. Random waters, bodies (some inactive), rings, one and per-triangle reach and
-    # infinite reach, over every kind of floor (walls, shore ramp, gentle walls, and the
-    # two cases whose mesh breaks are not Floor.height's): the classes must be identical.
-    from jaxwater.render import _cull_native
-    from jaxwater.render._cull import water_classes_reference
-
-    assert _cull_native.available()  # (numba is a dependency: it must compile here)
-    floors = [
-        Floor(),
-        Floor(shore=5.0),
-        Floor(depth=2.5, wall=1.5),
-        Floor(wall=9.0),  # walls wider than half the pool
-        Floor(shore=25.0),  # a ramp past the far wall
-    ]
-    rng = np.random.default_rng(7)
-    seen = np.zeros(4, int)
-    for trial in range(60):
-        floor = floors[trial % len(floors)]
-        p = P.copy()
-        p[:, 1] += rng.uniform(0.0, 0.6) * np.sin(
-            rng.uniform(0.2, 2.0) * p[:, 0] + rng.uniform(0.2, 2.0) * p[:, 2]
-        )
-        p += rng.normal(scale=0.05, size=p.shape)
-        b = _bodies()
-        b["position"] = b["position"] + rng.uniform(-4, 4, (3, 3)) * [1.0, 0.3, 1.0]
-        b["active"] = rng.random(3) < 0.7
-        q = rng.normal(size=(3, 4))
-        b["quaternion"] = q / np.linalg.norm(q, axis=1, keepdims=True)
-        reach = [
-            rng.uniform(0.05, 1.5),
-            rng.uniform(0.05, 1.5, len(TRIS)),
-            np.where(rng.random(len(TRIS)) < 0.05, np.inf, rng.uniform(0.05, 1.5, len(TRIS))),
-            np.inf,
-        ][trial % 4]
-        k = int(rng.integers(0, 30))
-        c = rng.uniform([BOUNDS[0] - 2, BOUNDS[2] - 2], [BOUNDS[1] + 2, BOUNDS[3] + 2], (k, 2))
-        e = rng.uniform(0.1, 3.0, k)
-        rings = np.concatenate([c - e[:, None], c + e[:, None]], axis=1) if k else None
-        x0, x1, z0, z1 = BOUNDS
-        cell = max(x1 - x0, z1 - z0) / 64.0
-        grid = (np.array([x0, z0]), cell, (int((x1 - x0) / cell) + 1, int((z1 - z0) / cell) + 1))
-        kw = dict(reach=reach, floor=floor, bounds=BOUNDS, rings=rings, ring_grid=grid)
-        for bodies in (b, None):
-            got = water_classes(p, TRIS, bodies=bodies, **kw)
-            want = water_classes_reference(p, TRIS, bodies=bodies, **kw)
-            assert got.dtype == want.dtype == np.uint8
-            assert np.array_equal(got, want), (trial, np.flatnonzero(got != want)[:10])
-            seen += np.bincount(got, minlength=4)
-    assert (seen > 0).all()  # every class came up
-
-
-def test_water_classes_without_numba_is_the_reference(monkeypatch):
-    # JAXWATER_NATIVE=0 (or numba missing) keeps the numpy form
-    from jaxwater.render import _cull_native
-    from jaxwater.render._cull import water_classes_reference
-
-    calls = []
-    monkeypatch.setattr(_cull_native, "_KERNEL", False)
-    monkeypatch.setattr(
-        _cull_native, "water_classes_native", lambda *a, **k: calls.append(1) or None
-    )
-    kw = dict(reach=0.8, floor=Floor(), bounds=BOUNDS, bodies=_bodies())
-    assert np.array_equal(water_classes(P, TRIS, **kw), water_classes_reference(P, TRIS, **kw))
-    assert not calls

@@ -22,6 +22,8 @@ TUTORIALS = ROOT / "tutorials"
 NOTEBOOKS = sorted(TUTORIALS.glob("[0-9][0-9]_*.ipynb"))
 # Per-cell limit: a smoke-size cell that needs longer than this is a bug in the notebook.
 CELL_TIMEOUT_S = 240
+# Whole-notebook limits at the smoke size (seconds), loose enough for a busy machine.
+SMOKE_BUDGET_S = {"09_waves_that_travel": 120}  # about 25 s on a quiet 2-core machine
 
 
 def _ids(paths):
@@ -108,6 +110,8 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
     nbformat.write(nb, out / path.name)
     images = _save_images(nb, out, path.stem)
     print(f"{path.name}: {elapsed:.1f} s, {len(images)} images in {out}", file=sys.stderr)
+    budget = SMOKE_BUDGET_S.get(path.stem)
+    assert budget is None or elapsed < budget, f"{path.name} took {elapsed:.0f} s (> {budget})"
     # The tutorials teach with pictures: every notebook shows at least one plot.
     assert images, f"{path.name} displayed no image"
     errors = [

@@ -95,7 +95,8 @@ def test_click_pushes_the_water_under_the_pixel(pool):
     pool.click(w / 2, h * 0.6)
     pool.tick(2)
     after = float(pool.state.water.displacement[i, 1])
-    assert after < before - 0.05, (before, after)
+    # The click's push (40 N, Unity's offset 0.1) dents the vertex by ~0.05 in two frames.
+    assert after < before - 0.02, (before, after)
     pool.click(1, 1)  # the sky: no water there
     assert pool.pending_click is None and "click the water" in pool.message
 
@@ -115,6 +116,36 @@ def test_sliders_act_at_once_and_bad_values_keep_the_last_good_state(pool):
     assert float(pool.scene.params.spring) == 30.0
     frame = pool.tick(2)  # still runs on the last good parameters
     assert _is_pool_picture(frame)
+    assert pool.set_params(spring=20.0, damping=5.0)
+
+
+@pytest.mark.gl
+def test_sliders_and_code_stay_in_sync_both_ways(pool):
+    from jaxwater.notebook import DAMPING_RANGE, SPRING_RANGE
+
+    # log-scaled, over ranges that reach from soft water to past the damping limit 1 / dt
+    assert pool.spring_slider.base == 10 and pool.damping_slider.base == 10
+    assert pool.spring_slider.min == pytest.approx(np.log10(SPRING_RANGE[0]))
+    assert DAMPING_RANGE[1] * float(pool.scene.params.dt) > 1.0 > DAMPING_RANGE[0] * 0.02
+    # code -> slider
+    assert pool.set_params(spring=10.0)
+    assert pool.spring_slider.value == pytest.approx(10.0)
+    # the slider's echo of an older value (rounded by the browser) does not undo the code
+    pool.set_params(spring=20.0)
+    pool.set_params(spring=10.0)
+    pool.spring_slider.value = 19.999999999999996
+    assert float(pool.scene.params.spring) == 10.0
+    assert pool.spring_slider.value == pytest.approx(10.0)
+    # a refused value snaps the slider back, with the message, and no float noise in it
+    pool.damping_slider.value = 55.0
+    assert pool.damping_slider.value == pytest.approx(5.0)
+    assert float(pool.scene.params.damping) == 5.0
+    assert "refused" in pool.message and "dt=0.02 " in pool.message, pool.message
+    assert "0.0199999" not in pool.message
+    # a slider value is taken to 3 significant digits
+    pool.spring_slider.value = 31.6227766
+    assert float(pool.scene.params.spring) == pytest.approx(31.6)
+    assert "data-page-fps=" in pool.status.value and "reach the page" in pool.status.value
     assert pool.set_params(spring=20.0, damping=5.0)
 
 

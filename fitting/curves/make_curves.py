@@ -2,8 +2,9 @@
 
 Part of `fitting/` (the fitting issue). Run from the repository root:
     python fitting/curves/make_curves.py
-recorded_impact.csv: the impact test (mass 2 at speed 3, fixed push point, the paper pool)
-with spring 30, damping 2, force_offset 1, dt 0.02, sampled every step for 6 s, plus
+recorded_impact.csv: the impact test (mass 2 at speed 3, the paper pool; the one impulse acts
+on the water at rest, so the re-cast and the fixed push point give the same curve) with
+spring 30, damping 2, force_offset 1, dt 0.02, sampled every step for 6 s, plus
 Gaussian noise of 2 % of the peak depth (seed 4), as a stand-in for a curve measured in a
 scene. An impact is all transient, so noise of this size still pins down the damping (a
 landing curve's long settled tail carries no damping information).

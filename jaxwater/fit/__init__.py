@@ -1,9 +1,16 @@
 """Fitting: tune spring and damping (and force_offset, dt) to a target settling look.
 
-Owned by the fitting issue. ``jaxwater.fit.fit("fitting/jelly.toml")`` loads a target look,
-fits it with optimistix (closed-form discrete start, Levenberg-Marquardt on smooth
-surrogates, NelderMead polish on the exact metrics) and returns a `FitResult`;
-``jaxwater fit TARGET.toml`` does the same from the shell. See ``fitting/README.md``.
+``jaxwater.fit.fit("fitting/jelly.toml")`` loads a target look, fits it with optimistix
+(closed-form discrete start, Levenberg-Marquardt on smooth surrogates, NelderMead polish on
+the exact metrics) and returns a `FitResult`; ``jaxwater fit TARGET.toml`` does the same from
+the shell. See ``fitting/README.md``.
+
+One concept per module: ``_settling`` (the scripted tests and their probe curve),
+``_curve_metrics`` (metrics of a curve in JAX, exact and smooth), ``_targets`` (target looks
+from TOML), ``_closed_form`` (the start), ``_solve`` (the optimistix solve), ``_result``
+(`FitResult`, its table and JSON), ``_looks`` (where the shipped looks are), ``_plot``,
+``_cache`` (JAX's persistent compilation
+cache) and ``_cli``.
 
 Names load on first use (``jaxwater fit --help`` and the CLI parser stay light: optimistix,
 scipy and matplotlib are imported only when a fit or a plot runs).
@@ -24,16 +31,19 @@ _EXPORTS = {
     "METRICS": "._curve_metrics",
     "exact_metrics": "._curve_metrics",
     "smooth_metrics": "._curve_metrics",
-    "FitResult": "._fit",
-    "fit": "._fit",
-    "fit_batch": "._fit",
-    "save_result": "._fit",
+    "looks_folder": "._looks",
+    "FitResult": "._result",
+    "save_result": "._result",
+    "fit": "._solve",
+    "fit_batch": "._solve",
+    "fit_surface": "._waves",
     "landscape": "._plot",
     "plot_curve": "._plot",
     "plot_landscape": "._plot",
     "plot_result": "._plot",
     "KINDS": "._settling",
     "SettlingTest": "._settling",
+    "depth_under_body": "._settling",
     "probe_curve": "._settling",
     "probe_curve_np": "._settling",
     "PARAMS": "._targets",
@@ -55,18 +65,20 @@ if TYPE_CHECKING:  # static tools see the real names
     from ._curve_metrics import METRICS as METRICS
     from ._curve_metrics import exact_metrics as exact_metrics
     from ._curve_metrics import smooth_metrics as smooth_metrics
-    from ._fit import FitResult as FitResult
-    from ._fit import fit as fit
-    from ._fit import fit_batch as fit_batch
-    from ._fit import save_result as save_result
+    from ._looks import looks_folder as looks_folder
     from ._plot import landscape as landscape
     from ._plot import plot_curve as plot_curve
     from ._plot import plot_landscape as plot_landscape
     from ._plot import plot_result as plot_result
+    from ._result import FitResult as FitResult
+    from ._result import save_result as save_result
     from ._settling import KINDS as KINDS
     from ._settling import SettlingTest as SettlingTest
+    from ._settling import depth_under_body as depth_under_body
     from ._settling import probe_curve as probe_curve
     from ._settling import probe_curve_np as probe_curve_np
+    from ._solve import fit as fit
+    from ._solve import fit_batch as fit_batch
     from ._targets import PARAMS as PARAMS
     from ._targets import TOLERANCES as TOLERANCES
     from ._targets import Target as Target

@@ -45,7 +45,7 @@ def _parse_start(items: list[str]) -> dict[str, float] | None:
 
 
 def main(args) -> int:
-    from . import _cache, _fit, _targets
+    from . import _cache, _result, _solve, _targets
 
     if len(args.targets) > 1 and (args.out or args.plot or args.start):
         raise ValueError("--out, --plot and --start take one target; give one TARGET.toml")
@@ -61,11 +61,11 @@ def main(args) -> int:
                 f"{args.targets[0]} (free: {', '.join(targets[0].free)})"
             )
         start = {**{k: v for k, v in targets[0].start.items()}, **start}
-    results = _fit.fit_batch(targets, None if start is None else [start], progress=not args.quiet)
+    results = _solve.fit_batch(targets, None if start is None else [start], progress=not args.quiet)
     failed = 0
     for path, r in zip(args.targets, results):
         out = Path(args.out) if args.out else Path(path).with_suffix(".json")
-        written = _fit.save_result(r, out)
+        written = _result.save_result(r, out)
         print(r.table())
         print(f"  result: {written}" + ("" if r.success else f" ({out} left as it was)"))
         failed += not r.success

@@ -1,6 +1,6 @@
 """Closed-form start for a fit: the discrete update's poles, not the continuous oscillator's.
 
-Part of `jaxwater.fit`. One vertex under the DESIGN.md step is the linear map
+Part of `jaxwater.fit`. One vertex under the water step (`jaxwater.step`) is the linear map
     v' = (v - u k dt) D,  u' = u + v' dt,   D = 1 - c dt   (k = spring, c = damping)
 whose matrix has trace 1 + D - k dt^2 D and determinant D. Its poles r e^(+-i theta) give a
 decay rate sigma = -ln(r) / dt and a damped frequency wd = theta / dt; metric formulas in
@@ -11,6 +11,17 @@ spring = (1 + a - 2 exp(-zeta wn dt) cos(wd dt)) / (a dt^2).
 
 Under a fixed push point Eq. 1 stiffens the vertex (the force falls as it moves away), so the
 landing test uses k_eff = k + 2 F (o + u) / (1 + (o + u)^2)^2 at the resting sag u.
+
+Under a re-cast push (the default, and the pool) the vertex stays at distance o from the
+offset point, so the linear sag F / (k (1 + o^2)) holds while the face under the push stays
+flat. Deeper the hit face tilts by theta and the sag is F cos(theta) / (k (1 + o^2)), with a
+theta that grows fast with the dent (measured, m = 2 on the paper pool: the rollout's sag is
+0.99 of the linear one at F / k = 0.5, 0.96 at 1, 0.58 at 2, 0.35 at 4). No simple law
+fits that, so the start keeps the linear form and overestimates the sag of deep looks; the
+rollout-based Levenberg-Marquardt and, where it ends short, the restarts from a scan of the
+box do the rest (the stormy look needs them).
+A pool test is a landing under a re-cast push; a capsule of scale >= 2 casts two more rays
+at +-(scale - 1) along x, each adding F / (1 + o^2 + (scale - 1)^2) at the centre vertex.
 """
 
 from __future__ import annotations
@@ -60,9 +71,17 @@ def poles(spring: float, damping: float, dt: float) -> tuple[float, float]:
     return (-math.log(lam) / dt if lam > 0 else math.inf), 0.0
 
 
-def _resting_sag(force: float, spring: float, offset: float, push: str) -> float:
+def _side_rays(test: SettlingTest) -> float:
+    """Extra pull at the centre vertex from a pool capsule's side rays, per unit F / k."""
+    if test.kind != "pool" or test.shape != "capsule" or test.radius / 0.5 < 2.0:
+        return 0.0
+    return (test.radius / 0.5 - 1.0) ** 2
+
+
+def _resting_sag(force: float, spring: float, offset: float, push: str, side=0.0) -> float:
     if push == "recast":
-        return force / (spring * (1.0 + offset * offset))
+        extra = 2.0 / (1.0 + offset * offset + side) if side else 0.0
+        return force * (1.0 / (1.0 + offset * offset) + extra) / spring
     u = force / (spring * (1.0 + offset * offset))
     for _ in range(60):  # Newton on spring u - F / (1 + (o + u)^2)
         d = offset + u
@@ -80,7 +99,7 @@ def closed_form_metrics(test: SettlingTest, p: dict[str, float]) -> dict[str, fl
     """
     k, c, o, dt = p["spring"], p["damping"], p["force_offset"], p["dt"]
     f = test.force
-    sag = _resting_sag(f, k, o, test.push) if test.kind != "impact" else 0.0
+    sag = _resting_sag(f, k, o, test.push, _side_rays(test)) if test.kind != "impact" else 0.0
     k_eff = k
     if test.kind == "landing" and test.push == "fixed":
         d = o + sag
@@ -94,7 +113,7 @@ def closed_form_metrics(test: SettlingTest, p: dict[str, float]) -> dict[str, fl
     else:
         over, per = 0.0, math.nan
         settle = math.log(1.0 / BAND) / sigma if sigma > 0 else math.inf
-    if test.kind == "landing":
+    if test.kind in ("landing", "pool"):
         peak = sag * (1.0 + over)
     elif test.kind == "release":
         peak = sag

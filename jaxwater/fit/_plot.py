@@ -77,7 +77,7 @@ def plot_curve(result, ax=None, path=None):
         ax.axhline(
             w["peak"], color=_COLORS["peak"], lw=1, ls=":", label=f"wanted peak {w['peak']:g}"
         )
-    if "overshoot" in w and tg.test.kind == "landing":
+    if "overshoot" in w and tg.test.kind in ("landing", "pool"):
         lvl = final * (1 + w["overshoot"])
         ax.axhline(
             lvl,

@@ -1,6 +1,6 @@
 """Settling tests: scripted full-mesh rollouts whose probe curve the fit matches.
 
-Part of `jaxwater.fit` (owned by the fitting issue). Physics only, no rendering imports.
+Part of `jaxwater.fit`. Physics only, no rendering imports.
 
 A test is a push of a body of ``mass`` at the pool centre (Eq. 2: F_w = m g) on the whole
 mesh, and the probe is the depth (positive = down) of the vertex under it over time:
@@ -9,11 +9,17 @@ mesh, and the probe is the depth (positive = down) of the vertex under it over t
 - ``release``: the mesh starts at its resting sag under the push, which is removed at t = 0.
 - ``impact``: one impulse m * speed delivered in the first step (the paper's project adds
   |m (n . v_rel)| once when a collision starts), then nothing.
+- ``pool``: a body of ``mass`` and ``shape`` dropped at the pool centre into the paper's pool
+  scene itself (`jaxwater.scene.paper_pool` with the waves off: the exact collider, the rigid
+  body, its ray-cast pushes, the player at its start, the walls); the probe is the depth of
+  the surface straight under the body's centre. What a user sees when the fitted parameters
+  run in the pool.
 
-The push point is either ``fixed`` at the rest surface (the offset point stays at height
-force_offset, so a vertex that sinks moves away from it), or ``recast`` every step on the
-deformed surface like the paper's project (ray cast straight down, push at hit point, along
-the hit normal), which keeps the vertex at distance force_offset from the offset point.
+The push point of the first three is ``recast`` every step on the deformed surface like the
+paper's pool (ray cast straight down, push at the hit point, along the hit normal, so the
+vertex stays at distance force_offset from the offset point): the default. ``fixed`` keeps it
+at the rest surface (the offset point stays at height force_offset, so a vertex that sinks
+moves away from it); a ``release`` always uses it (see `SettlingTest`).
 """
 
 from __future__ import annotations
@@ -29,7 +35,6 @@ from jax import lax
 
 from .._mesh import Mesh, float_dtype, grid_mesh, surface_at
 from .._water import (
-    _TINY_R2,
     Pushes,
     WaterParams,
     WaterState,
@@ -42,10 +47,21 @@ from .._water import (
     _to_rows,
 )
 
-__all__ = ["KINDS", "PUSH_MODES", "SettlingTest", "probe_curve"]
+__all__ = [
+    "KINDS",
+    "SHAPES",
+    "TEST_PUSHES",
+    "SettlingTest",
+    "depth_under_body",
+    "probe_curve",
+    "probe_curve_np",
+]
 
-KINDS = ("landing", "release", "impact")
-PUSH_MODES = ("fixed", "recast")
+KINDS = ("landing", "release", "impact", "pool")
+TEST_PUSHES = ("recast", "fixed")  # how a settling test places its push (the first: default)
+SHAPES = ("sphere", "capsule")  # a pool test's body
+# The paper's bodies: the small sphere (radius 0.5) and the large capsule (Unity scale 3).
+SHAPE_SIZES = {"sphere": (0.5, 0.0), "capsule": (1.5, 1.5)}
 GRAVITY = 9.81
 # Relaxation iterations for the resting state under a push (the release test's start).
 _RELAX_ITERS = 200
@@ -55,28 +71,63 @@ class SettlingTest(eqx.Module):
     """A scripted settling test on the full mesh (all fields static).
 
     Attributes:
-        kind: "landing", "release" or "impact".
+        kind: "landing", "release", "impact" or "pool".
         mass: body mass (kg); the push is m * gravity newtons (Eq. 2).
         duration: length of the recorded curve (seconds); must exceed the settling time.
-        push: "fixed" (push point at the rest surface) or "recast" (re-cast every step).
+        push: "recast" (re-cast on the deformed surface every step, the paper's pool: the
+            default) or "fixed" (push point at the rest surface; always for "release", whose
+            resting start under a re-cast push is not unique). None picks that default.
+            A "pool" test re-casts, as the pool does.
         speed: impact speed (world units per second) for "impact": impulse = mass * speed.
         pool: (size_x, size_z) of the grid (world units), the paper's (15, 20) by default.
         spacing: grid spacing (world units), the paper's 0.5 by default.
+        shape: "pool" only: "sphere" or "capsule" (lying along x, like the paper's).
+        radius, half_length: "pool" only: the body's size (world units); default the paper's
+            small sphere (radius 0.5) or large capsule (radius 1.5, half-length 1.5).
+        height: "pool" only: the body's lowest point starts this far above the water at rest
+            (world units), at rest, and falls.
     """
 
     kind: str = eqx.field(static=True, default="landing")
     mass: float = eqx.field(static=True, default=2.0)
     duration: float = eqx.field(static=True, default=6.0)
-    push: str = eqx.field(static=True, default="fixed")
+    push: str | None = eqx.field(static=True, default=None)
     speed: float = eqx.field(static=True, default=3.0)
     pool: tuple[float, float] = eqx.field(static=True, default=(15.0, 20.0))
     spacing: float = eqx.field(static=True, default=0.5)
+    shape: str = eqx.field(static=True, default="sphere")
+    radius: float | None = eqx.field(static=True, default=None)
+    half_length: float | None = eqx.field(static=True, default=None)
+    height: float = eqx.field(static=True, default=0.5)
 
     def __post_init__(self):
         if self.kind not in KINDS:
             raise ValueError(f"test kind must be one of {', '.join(KINDS)}; got {self.kind!r}")
-        if self.push not in PUSH_MODES:
-            raise ValueError(f"test push must be one of {', '.join(PUSH_MODES)}; got {self.push!r}")
+        if self.push is None:
+            object.__setattr__(self, "push", "fixed" if self.kind == "release" else "recast")
+        if self.push not in TEST_PUSHES:
+            raise ValueError(
+                f"test push must be one of {', '.join(TEST_PUSHES)}; got {self.push!r}"
+            )
+        if self.shape not in SHAPES:
+            raise ValueError(f"test shape must be one of {', '.join(SHAPES)}; got {self.shape!r}")
+        if self.kind == "pool":
+            if self.push != "recast":
+                raise ValueError("a pool test re-casts its pushes as the pool does (push 'recast')")
+            if tuple(self.pool) != (15.0, 20.0) or self.spacing != 0.5:
+                raise ValueError("a pool test runs on the paper's pool (15 x 20 at 0.5)")
+            r0, h0 = SHAPE_SIZES[self.shape]
+            if self.radius is None:
+                object.__setattr__(self, "radius", r0)
+            if self.half_length is None:
+                object.__setattr__(self, "half_length", h0)
+            for name in ("radius", "height") + (
+                ("half_length",) if self.shape == "capsule" else ()
+            ):
+                v = getattr(self, name)
+                ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                if not ok or v < 0 or (name == "radius" and v == 0):
+                    raise ValueError(f"test {name} must be a finite number > 0; got {v!r}")
         if self.kind == "release" and self.push == "recast":
             # At a vertex the re-cast hit normal jumps between the triangles around it, so
             # the resting state under a re-cast push is a 2-cycle, not a unique start.
@@ -100,13 +151,30 @@ class SettlingTest(eqx.Module):
         """The test's grid (the paper's pool by default)."""
         return grid_mesh(self.pool, self.spacing)
 
+    def body(self):
+        """The pool test's body (`jaxwater.bodies.Body`) at its start: the pool centre."""
+        from .. import bodies
+
+        y = float(self.radius) + float(self.height)
+        if self.shape == "sphere":
+            return bodies.sphere(self.mass, self.radius, (0.0, y, 0.0))
+        return bodies.capsule(self.mass, self.radius, self.half_length, (0.0, y, 0.0))
+
+    def scene(self, spring: float = 20.0, damping: float = 5.0):
+        """The pool test's scene: `jaxwater.scene.paper_pool` (waves off, no paper body) with
+        the test's body; the fitted parameters run here give the fitted curve."""
+        from .. import scene
+
+        return scene.paper_pool(spring, damping, body=None, waves=False, extra=[self.body()])
+
     def n_steps(self, dt: float) -> int:
         """Steps that cover ``duration`` at step ``dt`` (seconds)."""
         return max(2, int(math.ceil(self.duration / float(dt) - 1e-9)))
 
 
-def _landing_pushes(force) -> Pushes:
-    return Pushes.at([[0.0, 0.0, 0.0]], [force])
+def _centre_push(force) -> Pushes:
+    """The "fixed" push: ``force`` newtons (may be traced) at the rest surface's centre, up."""
+    return Pushes(jnp.zeros((1, 3)), jnp.array([[0.0, 1.0, 0.0]]), jnp.reshape(force, (1,)))
 
 
 def _recast_pushes(mesh: Mesh, state: WaterState, force) -> Pushes:
@@ -138,7 +206,7 @@ def _resting_state(params: WaterParams, mesh: Mesh, push: str, force) -> WaterSt
 
     def accel(u):
         st = WaterState(displacement=u, velocity=jnp.zeros_like(u))
-        pushes = _landing_pushes(force) if push == "fixed" else _recast_pushes(mesh, st, force)
+        pushes = _centre_push(force) if push == "fixed" else _recast_pushes(mesh, st, force)
         return _from_rows(_step_rows(unit, rest, _to_rows(st), pushes)).velocity
 
     def body(_, u):
@@ -148,132 +216,33 @@ def _resting_state(params: WaterParams, mesh: Mesh, push: str, force) -> WaterSt
     return WaterState(displacement=u, velocity=jnp.zeros_like(u))
 
 
-def _recast_rollout(params, mesh, state, force_fn, n_steps, idx, checked):
-    # The pushes are made here from the (finite) state, so only the parameters need checks.
+def _probe_rollout(params, mesh, state0, forces, n_steps, idx, push, checked):
+    """The y displacement of vertex ``idx`` after each step, full mesh, the water step itself.
+
+    forces: (n_steps,) newtons per step of one push at the pool centre, made as ``push``
+    says ("fixed": at the rest surface, normal up; "recast": ray cast on the deformed
+    surface every step), or None for no push. JAX differentiates the scan (forward mode for
+    the fit's Jacobian, reverse mode too).
+    """
+    # The pushes are made here from finite values, so only the parameters need checks.
     params = _checked(params) if checked else params
-    rest = _rest_rows(mesh, state.displacement.dtype)
-
-    def body(st, i):
-        pushes = _recast_pushes(mesh, st, force_fn(i))
-        st = _from_rows(_step_rows(params, rest, _to_rows(st), pushes))
-        return st, st.displacement[idx, 1]
-
-    _, ys = lax.scan(body, state, jnp.arange(n_steps))
-    return ys
-
-
-def _tangent_rows(p4, dp4, rest, rows, drows, f, df):
-    """The tangent of one DESIGN.md step with one push at (0, 0, 0), normal up (hand-derived).
-
-    p4 = (spring, damping, force_offset, dt) and their tangents dp4; rows / drows: the six
-    (V,) state rows before the step and their tangents (any leading batch axes); f, df: the
-    push force (newtons) and its tangent, or None for no push. Mirrors `_water._step_rows`
-    and `_push_velocity` term by term (product rule). Returns the tangent rows after the step.
-    """
-    s, c, o, h = p4
-    ds, dc, do, dh = dp4
-    ux, uy, uz, vx, vy, vz = rows
-    dux, duy, duz, dvx, dvy, dvz = drows
-    if f is not None:
-        # d = p - q with q = (0, force_offset, 0); Eq. 1 adds d * sc to the velocity, with
-        # sc = F dt / ((1 + r^2) |d|), or -normal F dt where |d| is tiny. The primal term is
-        # written out beside its tangent rather than taken from `_push_velocity`: that way
-        # XLA shares one rsqrt between them (with the call, a fit took 0.23 s, not 0.17 s).
-        dx, dy, dz = rest[0] + ux, rest[1] + uy - o, rest[2] + uz
-        ddx, ddy, ddz = dux, duy - do, duz
-        r2 = dx * dx + dy * dy + dz * dz
-        dr2 = 2.0 * (dx * ddx + dy * ddy + dz * ddz)
-        tiny = r2 < _TINY_R2
-        r2s = jnp.where(tiny, 1.0, r2)
-        w = 1.0 + r2
-        g = lax.rsqrt(r2s * w * w)
-        dg = g * (-0.5 * jnp.where(tiny, 0.0, dr2) / r2s - dr2 / w)
-        f_dt, df_dt = f * h, df * h + f * dh
-        sc, dsc = f_dt * g, df_dt * g + f_dt * dg
-        vx = vx + jnp.where(tiny, 0.0, dx * sc)
-        vy = vy + jnp.where(tiny, -f_dt, dy * sc)
-        vz = vz + jnp.where(tiny, 0.0, dz * sc)
-        dvx = dvx + jnp.where(tiny, 0.0, ddx * sc + dx * dsc)
-        dvy = dvy + jnp.where(tiny, -df_dt, ddy * sc + dy * dsc)
-        dvz = dvz + jnp.where(tiny, 0.0, ddz * sc + dz * dsc)
-    ks, dks = s * h, ds * h + s * dh
-    damp, ddamp = 1.0 - c * h, -(dc * h + c * dh)
-    out_u, out_v = [], []
-    for u, du, v, dv in ((ux, dux, vx, dvx), (uy, duy, vy, dvy), (uz, duz, vz, dvz)):
-        a = v - u * ks
-        vn = a * damp
-        dvn = (dv - du * ks - u * dks) * damp + a * ddamp
-        out_u.append(du + dvn * h + vn * dh)
-        out_v.append(dvn)
-    return (*out_u, *out_v)
-
-
-@functools.lru_cache(maxsize=64)
-def _fixed_probe_fn(n_steps: int, idx: int, pushed: bool):
-    """The fixed-push full-mesh probe rollout, with a forward-sensitivity JVP.
-
-    Returns f(p4, rest, rows0, forces) -> (n_steps,) y displacement of vertex ``idx`` after
-    each step. p4 = (spring, damping, force_offset, dt); rest: the mesh's three (V,) rest
-    rows (data: their tangent is ignored); rows0: the six (V,) starting rows;
-    forces: (n_steps,) push force per step (one push at the centre, normal up; unused when
-    ``pushed`` is False). The primal is `_step_rows`, the water kernel itself. Its JVP runs
-    the state and its tangents through the steps together in one scan (`_tangent_rows`):
-    the generic rule of the scan costs ~2x more per Jacobian on the paper pool (its
-    tangent loops re-derive the primal step several times over; benchmarks/bench_fit.py).
-    """
-
-    def pushes_of(p4, f):
-        if not pushed:
-            return Pushes.none()
-        pt = jnp.zeros((1, 3), p4.dtype)
-        return Pushes(pt, pt.at[0, 1].set(1.0), f[None])
-
-    def params_of(p4):
-        return _params_from(p4[0], p4[1], p4[2], p4[3])
-
-    @jax.custom_jvp
-    def run(p4, rs, rows0, forces):
-        prm = params_of(p4)
-
-        def body(rows, f):
-            rows = _step_rows(prm, rs, rows, pushes_of(p4, f))
-            return rows, rows[1][idx]
-
-        return lax.scan(body, rows0, forces, length=n_steps)[1]
-
-    @run.defjvp
-    def _jvp(primals, tangents):
-        p4, rs, rows0, forces = primals
-        dp4, _, drows0, dforces = tangents
-        prm = params_of(p4)
-        pp, dpp = tuple(p4[i] for i in range(4)), tuple(dp4[i] for i in range(4))
-
-        def body(carry, fs):
-            rows, drows = carry
-            f, df = fs if pushed else (None, None)
-            drows = _tangent_rows(pp, dpp, rs, rows, drows, f, df)
-            rows = _step_rows(prm, rs, rows, pushes_of(p4, fs[0]))
-            return (rows, drows), (rows[1][idx], drows[1][idx])
-
-        _, (ys, dys) = lax.scan(body, (rows0, drows0), (forces, dforces), length=n_steps)
-        return ys, dys
-
-    return run
-
-
-def _probe_rollout(params, mesh, state0, forces, n_steps, idx, checked):
-    """The y displacement of vertex idx after each step under one fixed push at the centre
-    (normal up) of ``forces`` (n_steps,) newtons, or none (forces None); full mesh."""
-    if checked:
-        params = _checked(params)
     ft = state0.displacement.dtype
-    leaves = (params.spring, params.damping, params.force_offset, params.dt)
-    p4 = jnp.stack([jnp.asarray(v, ft) for v in leaves])
-    pushed = forces is not None
-    forces = jnp.zeros((n_steps,), ft) if forces is None else jnp.asarray(forces, ft)
-    fn = _fixed_probe_fn(int(n_steps), int(idx), pushed)
-    rows0 = _to_rows(state0)
-    return fn(p4, _rest_rows(mesh, ft), rows0, jnp.broadcast_to(forces, (n_steps,)))
+    rest = _rest_rows(mesh, ft)
+
+    def pushes_of(rows, f):
+        if forces is None:
+            return Pushes.none()
+        if push == "recast":
+            return _recast_pushes(mesh, _from_rows(rows), f)
+        return _centre_push(f)
+
+    def body(rows, f):
+        rows = _step_rows(params, rest, rows, pushes_of(rows, f))
+        return rows, rows[1][idx]
+
+    xs = None if forces is None else jnp.broadcast_to(jnp.asarray(forces, ft), (n_steps,))
+    _, ys = lax.scan(body, _to_rows(state0), xs, length=n_steps)
+    return ys
 
 
 def probe_curve(
@@ -305,30 +274,51 @@ def probe_curve(
     mesh = test.mesh() if mesh is None else mesh
     if n_steps is None:
         n_steps = test.n_steps(float(np.asarray(params.dt)))
+    if test.kind == "pool":
+        return _pool_curve(test, params, n_steps, checked)
     idx = mesh.nearest_vertex(0.0, 0.0)
     force = test.force
-    rest_state = WaterState.rest(mesh)
     if test.kind == "landing":
-        state0 = rest_state
-        if test.push == "fixed":
-            ys = _probe_rollout(params, mesh, state0, force, n_steps, idx, checked)
-        else:
-            ys = _recast_rollout(params, mesh, state0, lambda i: force, n_steps, idx, checked)
+        state0, forces = WaterState.rest(mesh), jnp.full((n_steps,), force)
     elif test.kind == "release":
-        state0 = _resting_state(params, mesh, test.push, force)
-        ys = _probe_rollout(params, mesh, state0, None, n_steps, idx, checked)
+        state0, forces = _resting_state(params, mesh, test.push, force), None
     else:  # impact: impulse J = m * speed in the first step, F = J / dt for one step
-        state0 = rest_state
         f0 = test.mass * test.speed / params.dt
-        if test.push == "fixed":
-            forces = jnp.zeros((n_steps,), dtype=params.dt.dtype).at[0].set(f0)
-            ys = _probe_rollout(params, mesh, state0, forces, n_steps, idx, checked)
-        else:
-            ys = _recast_rollout(
-                params, mesh, state0, lambda i: jnp.where(i == 0, f0, 0.0), n_steps, idx, checked
-            )
+        state0 = WaterState.rest(mesh)
+        forces = jnp.zeros((n_steps,), dtype=jnp.result_type(f0)).at[0].set(f0)
+    ys = _probe_rollout(params, mesh, state0, forces, n_steps, idx, test.push, checked)
     y0 = state0.displacement[idx, 1]
     depth = -jnp.concatenate([y0[None], ys])
+    t = params.dt * jnp.arange(n_steps + 1, dtype=depth.dtype)
+    return t, depth
+
+
+def depth_under_body(scene, state, index: int = 1):
+    """Depth (positive = down, world units) of the water surface straight under body
+    ``index``'s centre (index 1: the first body after the player in `paper_pool`)."""
+    p = state.bodies.position[index]
+    pos = scene.mesh.rest.astype(state.water.displacement.dtype) + state.water.displacement
+    h, _ = surface_at(scene.mesh, pos, p[0], p[2])
+    return -h
+
+
+@functools.lru_cache(maxsize=16)
+def _pool_scene(test: SettlingTest):
+    # Built from concrete values even when first asked for under a trace (jit, jacfwd):
+    # the cached scene must hold arrays, never a trace's values.
+    with jax.ensure_compile_time_eval():
+        return test.scene()
+
+
+def _pool_curve(test: SettlingTest, params: WaterParams, n_steps: int, checked: bool):
+    """A pool test's probe curve: `jaxwater.scene.simulate` of ``test.scene()`` with ``params``
+    (traced: jacfwd, vmap and grad go through the scene), depth under the body."""
+    from .. import scene as _scene
+
+    params = _checked(params) if checked else params
+    sc = _pool_scene(test).replace(params=params)
+    _, d = _scene.simulate(sc, _scene.Controls.idle(n_steps), record=depth_under_body)
+    depth = jnp.concatenate([jnp.zeros((1,), d.dtype), d])
     t = params.dt * jnp.arange(n_steps + 1, dtype=depth.dtype)
     return t, depth
 
@@ -352,11 +342,10 @@ def probe_curve_np(test: SettlingTest, params: WaterParams) -> tuple[np.ndarray,
 
 @functools.lru_cache(maxsize=64)
 def _probe_fn(test: SettlingTest, n_steps: int):
-    """Jitted (and, with the start-up cache on, exported) unchecked probe curve of p4."""
-    from ._cache import cached_jit
+    """Jitted unchecked probe curve of p4 = (spring, damping, force_offset, dt)."""
 
     def run(p4):
         params = _params_from(p4[0], p4[1], p4[2], p4[3])
         return probe_curve(test, params, None, n_steps, checked=False)
 
-    return cached_jit("fit.probe_curve", (test, n_steps), run)
+    return jax.jit(run)

@@ -19,7 +19,7 @@ import numpy as np
 
 from .._water import largest_stable_dt
 from ._curve_metrics import METRICS
-from ._settling import KINDS, PUSH_MODES, SettlingTest
+from ._settling import KINDS, SHAPES, TEST_PUSHES, SettlingTest
 
 __all__ = ["PARAMS", "Target", "load_curve", "load_target", "target_from_dict"]
 
@@ -35,7 +35,19 @@ TOLERANCES = {
     "period": ("rel", 0.01),
 }
 _SECTIONS = {
-    "test": {"kind", "mass", "duration", "push", "speed", "pool", "spacing"},
+    "test": {
+        "kind",
+        "mass",
+        "duration",
+        "push",
+        "speed",
+        "pool",
+        "spacing",
+        "shape",
+        "radius",
+        "half_length",
+        "height",
+    },
     "target": set(METRICS) | {"curve", "curve_tolerance"},
     "free": set(PARAMS),
     "fixed": set(PARAMS),
@@ -44,6 +56,8 @@ _SECTIONS = {
 _TOP = {"name", "description"}
 # The settled tail (the last 5 % of samples) and some margin must come after the settling time.
 _SETTLE_MARGIN = 0.8
+# A wanted metric is a value (sag = 0.6) or one bound ({ max = 0.01 } or { min = 0.2 }).
+SIDES = ("max", "min")
 
 
 @dataclass(frozen=True)
@@ -53,7 +67,10 @@ class Target:
     Attributes:
         name: short name (defaults to the file stem).
         test: the `SettlingTest` whose probe curve is matched.
-        metrics: wanted exact metrics {name: value} (a subset of `METRICS`), or empty.
+        metrics: wanted exact metrics {name: value} (a subset of `METRICS`), or empty; for a
+            one-sided metric the value is its bound.
+        sides: {name: "max" | "min"} for the one-sided metrics (the metric must stay at most
+            / at least its value); the others are wanted equal to their value.
         curve: (t, depth) float64 arrays to match as a whole, or None.
         free: {param: (lo, hi)} parameters the fit may move, within these bounds.
         fixed: {param: value} for the others.
@@ -75,6 +92,42 @@ class Target:
     path: Path | None = None
     raw: dict[str, Any] = field(default_factory=dict)
     description: str = ""
+    sides: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """What the user should know before trusting a fit of this target (empty: nothing)."""
+        eq = [k for k in self.metrics if k not in self.sides]
+        if len(eq) > len(self.free):
+            return (
+                f"{len(eq)} wanted metrics ({', '.join(eq)}) for {len(self.free)} free "
+                f"parameter(s) ({', '.join(self.free_names)}): the metrics compete, so "
+                "unless they come from one real curve the fit can reach only a compromise "
+                "(free one more parameter or make a metric one-sided)",
+            )
+        return ()
+
+    def reached(self, metric: str, value: float) -> bool:
+        """Whether ``value`` of a wanted metric counts as reached (within its tolerance)."""
+        if not math.isfinite(value):
+            return False
+        want, tol = self.metrics[metric], self.tolerance(metric)
+        side = self.sides.get(metric)
+        if side == "max":
+            return value <= want + tol
+        if side == "min":
+            return value >= want - tol
+        return abs(value - want) <= tol
+
+    def error(self, metric: str, value: float) -> float:
+        """How far ``value`` is from the wanted metric (0 inside a one-sided bound)."""
+        e = value - self.metrics[metric]
+        side = self.sides.get(metric)
+        if side == "max":
+            return max(e, 0.0)
+        if side == "min":
+            return min(e, 0.0)
+        return e
 
     @property
     def free_names(self) -> tuple[str, ...]:
@@ -227,8 +280,8 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
     kw: dict[str, Any] = {}
     for k, v in ts.items():
         w = _where(path, "test", k, text)
-        if k in ("kind", "push"):
-            allowed = KINDS if k == "kind" else PUSH_MODES
+        if k in ("kind", "push", "shape"):
+            allowed = {"kind": KINDS, "push": TEST_PUSHES, "shape": SHAPES}[k]
             if v not in allowed:
                 raise ValueError(f"{w}: must be one of {', '.join(allowed)}; got {v!r}")
             kw[k] = v
@@ -241,9 +294,22 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
             kw[k] = (sx, sz)
         else:
             x = _number(v, w)
-            if x <= 0:
+            if x < 0 or (x == 0 and k != "height"):
                 raise ValueError(f"{w}: must be > 0; got {v!r}")
             kw[k] = x
+    pool_only = [k for k in ("shape", "radius", "half_length", "height") if k in kw]
+    if pool_only and kw.get("kind") != "pool":
+        raise ValueError(
+            f'{_where(path, "test", pool_only[0], text)}: only a pool test (kind = "pool") '
+            "has a body shape, radius, half_length or height"
+        )
+    if kw.get("kind") == "pool":
+        for k in ("pool", "spacing"):
+            if k in kw:
+                raise ValueError(
+                    f"{_where(path, 'test', k, text)}: a pool test runs on the paper's pool "
+                    "(15 x 20 at spacing 0.5); remove this key"
+                )
     for k in ("mass", "duration"):
         if k not in kw:
             raise ValueError(f"{_where(path, 'test', None, text)}: missing key {k}")
@@ -327,18 +393,28 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
             f"{', '.join(METRICS)} or a curve"
         )
     metrics: dict[str, float] = {}
+    sides: dict[str, str] = {}
     for k, v in wanted.items():
         w = _where(path, "target", k, text)
+        if isinstance(v, dict):
+            bad = [kk for kk in v if kk not in SIDES]
+            if bad or len(v) != 1:
+                raise ValueError(
+                    f"{w}: a one-sided metric is {{ max = value }} or {{ min = value }} (one "
+                    f"of them); got {v!r}"
+                )
+            ((side, v),) = v.items()
+            sides[k] = side
         x = _number(v, w)
         if k == "overshoot" and x < 0:
             raise ValueError(f"{w}: must be >= 0 (a fraction); got {v!r}")
         if k != "overshoot" and x <= 0:
             raise ValueError(f"{w}: must be > 0; got {v!r}")
-        if k == "sag" and test.kind != "landing":
+        if k == "sag" and test.kind not in ("landing", "pool"):
             raise ValueError(f"{w}: a {test.kind} test ends at rest (sag 0); use peak instead")
         if k == "overshoot" and test.kind == "impact":
             raise ValueError(f"{w}: an impact has no move to overshoot; use peak or period")
-        if k == "settling_time" and x > _SETTLE_MARGIN * test.duration:
+        if k == "settling_time" and sides.get(k) != "min" and x > _SETTLE_MARGIN * test.duration:
             raise ValueError(
                 f"{w}: {x:g} s is too close to [test] duration {test.duration:g} s; the "
                 f"horizon must exceed the settling time (make duration >= "
@@ -360,4 +436,5 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
         path=path,
         raw=raw,
         description=str(raw.get("description", "")),
+        sides=sides,
     )

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from ..render._camera import CAMERAS
 from ._core import (
     DAMPING_RANGE,
     SPRING_RANGE,
@@ -41,7 +42,6 @@ __all__ = [
 
 # preset -> the paper's pink body: a small sphere (m 1), the large capsule (m 2, scale 3), both
 PRESETS = ("paper-pool", "paper-pool-large", "paper-pool-both")
-CAMERAS = ("three_quarter", "top")
 SIZE_RANGE = ((160, 120), (3840, 2160))
 
 

@@ -168,6 +168,7 @@ def _key_names():
         key.RIGHT: "right",
         key.SPACE: "space",
         key.R: "r",
+        key.V: "v",
         key.F12: "f12",
         key.ESCAPE: "esc",
         key.BRACKETLEFT: "[",
@@ -292,10 +293,7 @@ def run_window(
         t0 = time.perf_counter()
         wnd.use()
         fw, fh = wnd.buffer_size
-        # one frame ahead: start this turn's frame, then show the last turn's (its rasterising
-        # ran beside this turn's physics and start), and finish this one after the swap
-        view.draw_ahead()
-        view.present(wnd.fbo)
+        view.draw(wnd.fbo)
         if now - last_hud > 0.25:  # the readout changes a few times a second, not per frame
             hud.set_lines(game.hud_lines())
             last_hud = now
@@ -309,9 +307,8 @@ def run_window(
             log(f"jaxwater play: screenshot {path}", flush=True)
         t1 = time.perf_counter()
         game.timings["draw"].append(t1 - t0)
-        wnd.swap_buffers()  # waits for the frame shown (and the HUD) to be rasterised
+        wnd.swap_buffers()  # waits for the frame (and the HUD) to be rasterised
         game.timings["swap"].append(time.perf_counter() - t1)
-        view.finish_ahead()
         game.timings["frame"].append(time.perf_counter() - now)
         view.controller.frame(time.perf_counter() - now)
         frame += 1

@@ -53,6 +53,7 @@ ACTIONS: dict[str, str] = {
     "[": "spring_down",
     "=": "damping_up",
     "-": "damping_down",
+    "v": "waves",
 }
 KEY_ALIASES = {
     "escape": "esc",

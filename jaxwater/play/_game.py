@@ -133,6 +133,8 @@ class Game:
             else:
                 self.damping = clamp_param("damping", self.damping + sign * DAMPING_STEP)
             self.physics.set_params(self.spring, self.damping)
+        elif action == "waves":
+            self.physics.set_waves(not self.physics.waves_on)
         return action  # "screenshot" is taken by the caller, which owns the framebuffer
 
     def mouse(self, px: float | None, py: float | None = None) -> None:
@@ -229,7 +231,7 @@ class Game:
         """The player's controls stop at the pool's rim (the scene has no walls: a body that
         leaves the water falls). The outward part of ``move`` is scaled so that ``n`` steps at
         the player's speed end at the rim; along the rim it still slides."""
-        from ._physics import PLAYER_SPEED
+        from .._pipeline import PLAYER_SPEED
 
         x0, x1, z0, z1 = (float(b) for b in self.physics.mesh.bounds)
         b = self.physics.bodies()
@@ -291,7 +293,8 @@ class Game:
             f"spring {self.spring:6.1f}   damping {self.damping:5.2f}   fps {self.fps:5.1f}",
             f"t {self.physics.t:7.2f} s   bodies {int(np.sum(self.physics.bodies()['active']))}"
             f"   render {self.render_scale():.2f}x",
-            "WASD/arrows move  click push  [ ] spring  - = damping",
+            "WASD/arrows move  click push  [ ] spring  - = damping  V waves "
+            + ("on" if getattr(self.physics, "waves_on", False) else "off"),
             "space drop  R reset  F12 screenshot  Esc quit",
         ]
 

@@ -1,8 +1,9 @@
 """Physics behind `jaxwater play`: the paper's scene (`jaxwater.scene`) behind a small adapter.
 
 Part of `jaxwater.play`. The game loop calls `ScenePhysics.advance` once per frame with the
-whole steps its clock allows; spring and damping change by swapping pytree leaves, so neither
-a keypress nor a different step count recompiles anything.
+whole steps its clock allows; spring, damping and the wave term's speed (V toggles it, issue
+22) change by swapping pytree leaves, so neither a keypress nor a different step count
+recompiles anything.
 """
 
 from __future__ import annotations
@@ -18,9 +19,9 @@ __all__ = ["PRESET_BODIES", "ScenePhysics"]
 
 # ----------------------------------------------------------------------------- the scene
 
-PLAYER_SPEED = 10.0  # the paper's CharacterControl speed (world units per second)
 PRESET_BODIES = {"paper-pool": "small", "paper-pool-large": "large", "paper-pool-both": "both"}
 N_DROP_SLOTS = 6  # pre-allocated, inactive bodies that space drops into the pool
+POOL_DEPTH = 3.7  # the paper pool's floor below the water: waves run at sqrt(g depth) with V
 TRACES = 0  # how often `_advance_scene` was traced: once per ScenePhysics, whatever n or params
 
 
@@ -76,6 +77,7 @@ def _advance_scene(scene, state, move, cp, cf, n):
     and damping in Python (the CLI ranges, `clamp_param`), and without their host callback
     the executable can be kept in JAX's persistent compilation cache between launches.
     """
+    from jaxwater import _pipeline
     from jaxwater import scene as S
     from jaxwater._water import _rest_rows, _to_rows
 
@@ -84,7 +86,7 @@ def _advance_scene(scene, state, move, cp, cf, n):
     rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
 
     def body(_, carry):
-        carry, _ = S._step(scene, rest, carry, (move, cp, cf))
+        carry, _, _ = _pipeline.step(scene, rest, carry, (move, cp, cf))
         return carry
 
     carry = jax.lax.fori_loop(0, n, body, (_to_rows(state.water), state.bodies, state.t))
@@ -116,6 +118,9 @@ class ScenePhysics:
             for i in range(drop_slots)
         ]
         self.scene = S.paper_pool(spring, damping, body=PRESET_BODIES[preset], extra=extra)
+        self.wave_speed = float(np.sqrt(9.81 * POOL_DEPTH))  # V: the speed of long waves
+        self.waves_on = False
+        self._set_water(spring, damping)
         self.mesh = self.scene.mesh
         self.waves = self.scene.waves
         self.player = int(self.scene.player)
@@ -145,20 +150,32 @@ class ScenePhysics:
         self.t = 0.0
         self._refresh()
 
+    def _set_water(self, spring: float, damping: float) -> None:
+        # The wave term stays switched on at trace time (waves=True), with c = 0 while it is
+        # off (that step is the paper's rule bit for bit, tests/test_play_waves.py): V then
+        # swaps a leaf.
+        c = self.wave_speed if self.waves_on else 0.0
+        params = self.scene.params.replace(spring=spring, damping=damping, wave_speed=c, waves=True)
+        self.scene = self.scene.replace(params=params)
+
     def set_params(self, spring: float, damping: float) -> None:
         # Same pytree structure, new leaves: the compiled advance is reused (no recompile).
-        self.scene = self.scene.replace(
-            params=self.scene.params.replace(spring=spring, damping=damping)
-        )
+        self._set_water(spring, damping)
         self._split()
+
+    def set_waves(self, on: bool) -> None:
+        """Switch the wave term (c = sqrt(g * 3.7)) on or off; no recompile."""
+        self.waves_on = bool(on)
+        p = self.scene.params
+        self.set_params(float(p.spring), float(p.damping))
 
     def drop(self, rng: np.random.Generator) -> bool:
         """Activate a free slot (or one whose body left the pool) 4 units above the water."""
         free = [i for i in self.drop_slots if not self._bodies["active"][i]]
         if not free:
             return False
-        x0, x1, z0, z1 = self.scene.bounds
-        pos = (rng.uniform(x0 + 2, x1 - 2), 4.0, rng.uniform(z0 + 2, z1 - 2))
+        x0, x1, z0, z1 = self.scene.open_bounds  # between the walls
+        pos = (rng.uniform(x0 + 1, x1 - 1), 4.0, rng.uniform(z0 + 1, z1 - 1))
         self.state = self._S.drop(self.scene, self.state, free[0], pos)
         self._refresh()
         return True

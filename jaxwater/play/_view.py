@@ -94,12 +94,14 @@ class View:
 
     def __init__(self, ctx: moderngl.Context, game, camera, controller: ScaleController):
         from jaxwater.render import Ripples
+        from jaxwater.render._ripples import HeightRipples
 
         self.ctx = ctx
         self.game = game
         self.camera = camera
         self.controller = controller
         self.ripples = Ripples(seed=game.config.seed)
+        self.height_ripples = HeightRipples()
         game.on_reset.append(self.ripples.reset)
         self._renderers: dict = {}  # scale -> Renderer
 
@@ -114,50 +116,22 @@ class View:
             self._renderers[scale] = Renderer(w, h, ctx=self.ctx)
         return self._renderers[scale]
 
-    def _frame_args(self) -> dict:
+    def _frame(self):
+        from jaxwater.render import Frame
+
         g = self.game
         f = g.frame_data()
         phys = g.physics
-        return dict(
-            vertices=f["vertices"],
-            mesh=phys.mesh,
-            t=f["t"],
-            waves=phys.waves,
-            bodies=f["bodies"],
-            camera=self.camera,
-            ripples=self.ripples,
-        )
+        # With the wave term on (V) the rings are in the heights: the layer comes from them.
+        ripples = self.height_ripples if getattr(phys, "waves_on", False) else self.ripples
+        return Frame(f["vertices"], phys.mesh, f["t"], phys.waves, f["bodies"], ripples)
 
     def draw(self, target: moderngl.Framebuffer) -> None:
         """Draw the current frame into ``target`` (the window's screen or a headless FBO)."""
         renderer = self._renderer(self.controller.scale)
         # below scale 1 the renderer stretches its frame over the window (linear filtering)
-        renderer.draw(**self._frame_args(), framebuffer=target)
+        renderer.draw(self._frame(), self.camera, framebuffer=target)
         self._restore(target)
-
-    # The window's loop draws one frame ahead (see Renderer.draw_ahead): each turn starts
-    # its own frame, shows the last turn's, and then finishes its own, which is rasterised
-    # while the next turn runs its physics.
-    _ahead = None  # the renderer holding this turn's started frame
-    _shown = None  # the renderer holding the last finished frame
-
-    def draw_ahead(self) -> None:
-        """Start the current frame (inputs, opaque and ripple passes), at the current scale."""
-        self._ahead = self._renderer(self.controller.scale)
-        self._ahead.draw_ahead(**self._frame_args())
-
-    def present(self, target: moderngl.Framebuffer) -> None:
-        """Show the last finished frame in ``target``; the first turn shows its own."""
-        if self._shown is None:
-            self.finish_ahead()
-        self._shown.present(target)
-        self._restore(target)
-
-    def finish_ahead(self) -> None:
-        """Send the started frame's water pass to the rasteriser; `present` shows it next."""
-        if self._ahead is not None:
-            self._ahead.finish_ahead()
-            self._shown, self._ahead = self._ahead, None
 
     def _restore(self, target) -> None:
         target.use()

@@ -1,29 +1,38 @@
-"""jaxwater.render: the paper's water shader as a headless moderngl renderer.
+"""jaxwater.render: the paper's water shader as a moderngl renderer that only draws arrays.
 
-Rendering subpackage (physics never imports it). GLSL lives in ``shaders/*.glsl`` (``name.vert.glsl``, ``name.frag.glsl``) beside
-this file. `Renderer` draws water vertices (+ waves in the vertex shader), bodies, a pool
-floor and ripples; `render` is a convenience that keeps one cached headless renderer per
-size. Writers: `save_png`, `save_gif`, `save_mp4` (all atomic).
+It takes a `Frame` (water vertices, mesh, time, waves, body arrays, ripples) and returns
+pixels; it imports nothing of the physics above `jaxwater._mesh` and `jaxwater._waves`
+(frames of a simulation come from `jaxwater.figures.frame`). Files, one concept each:
+``_frame`` (a frame's inputs), ``_passes`` (ripples, opaque, water, composite),
+``_renderer`` (runs the passes), ``_camera`` (presets, and `CloseUp`, which follows a
+body), ``_geometry`` (floor, body meshes, noise), ``_bodies`` (the body arrays), ``_ripples``
+(ring particles), ``_style`` (the look; `Style.close_up` adds relief shading and the grid's
+wireframe), ``_gl`` (context, GLSL loader; the GLSL lives in ``shaders/``), ``_writers``
+(PNG, GIF, MP4, all atomic).
 """
 
 from __future__ import annotations
 
-from ._bodies import BOX as BOX
-from ._bodies import CAPSULE as CAPSULE
-from ._bodies import SPHERE as SPHERE
+from .._kinds import BOX as BOX
+from .._kinds import CAPSULE as CAPSULE
+from .._kinds import PINK as PINK
+from .._kinds import PURPLE as PURPLE
+from .._kinds import SPHERE as SPHERE
 from ._bodies import check_bodies as check_bodies
 from ._camera import CAMERAS as CAMERAS
+from ._camera import FOLLOW_CAMERAS as FOLLOW_CAMERAS
 from ._camera import Camera as Camera
+from ._camera import CloseUp as CloseUp
+from ._frame import Frame as Frame
+from ._frame import wave_height_np as wave_height_np
 from ._geometry import Floor as Floor
+from ._gl import OpenGLUnavailableError as OpenGLUnavailableError
+from ._gl import create_context as create_context
 from ._renderer import MAX_SIZE as MAX_SIZE
-from ._renderer import OpenGLUnavailableError as OpenGLUnavailableError
 from ._renderer import Renderer as Renderer
-from ._renderer import Style as Style
-from ._renderer import create_context as create_context
+from ._ripples import HeightRipples as HeightRipples
 from ._ripples import Ripples as Ripples
-from ._scenes import PINK as PINK
-from ._scenes import PURPLE as PURPLE
-from ._scenes import example_scene as example_scene
+from ._style import Style as Style
 from ._writers import save_gif as save_gif
 from ._writers import save_mp4 as save_mp4
 from ._writers import save_png as save_png
@@ -39,18 +48,6 @@ def default_renderer(width: int = 1280, height: int = 720) -> Renderer:
     return _DEFAULT[key]
 
 
-def render(
-    vertices,
-    mesh=None,
-    t=0.0,
-    waves=None,
-    bodies=None,
-    camera="three_quarter",
-    ripples=None,
-    width: int = 1280,
-    height: int = 720,
-):
+def render(frame, camera="three_quarter", width: int = 1280, height: int = 720, **fields):
     """One frame (height, width, 3) uint8 from the cached default renderer; see `Renderer.render`."""
-    return default_renderer(width, height).render(
-        vertices, mesh=mesh, t=t, waves=waves, bodies=bodies, camera=camera, ripples=ripples
-    )
+    return default_renderer(width, height).render(frame, camera, **fields)

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["BOX", "CAPSULE", "SPHERE", "check_bodies", "extents", "rotation_matrices"]
+from .._kinds import BOX, CAPSULE, SPHERE
 
-SPHERE, CAPSULE, BOX = 0, 1, 2
+__all__ = ["check_bodies", "extents", "rotation_matrices"]
+
 _FIELDS = {"kind": (), "position": (3,), "quaternion": (4,), "size": (3,), "color": (3,)}
 
 

@@ -1,8 +1,10 @@
-"""Cameras for `jaxwater.render`: the paper's three-quarter view of the pool and a top view.
+"""Cameras for `jaxwater.render`: the paper's three-quarter view of the pool, a top view,
+and a close-up that follows a body.
 
 Rendering module (numpy only). A `Camera` is a plain frozen dataclass; `Camera.resolve`
-turns "three_quarter" / "top" into a camera fitted to a pool's bounds and an image aspect.
-Matrices are row-major numpy; the renderer transposes them for OpenGL.
+turns "three_quarter" / "top" into a camera fitted to a pool's bounds and an image aspect,
+and "close_up" (or a `CloseUp`) into one framing a body of the frame and its dent, low and
+from the side. Matrices are row-major numpy; the renderer transposes them for OpenGL.
 """
 
 from __future__ import annotations
@@ -13,9 +15,13 @@ import math
 
 import numpy as np
 
-__all__ = ["CAMERAS", "Camera"]
+from ._bodies import check_bodies, extents
 
-CAMERAS = ("three_quarter", "top")
+__all__ = ["CAMERAS", "FOLLOW_CAMERAS", "Camera", "CloseUp"]
+
+CAMERAS = ("three_quarter", "top")  # fitted to the pool alone
+FOLLOW_CAMERAS = ("close_up",)  # fitted to a body of the frame: `CloseUp`
+_NAMES = CAMERAS + FOLLOW_CAMERAS
 
 
 def _vec3(name: str, v) -> tuple[float, float, float]:
@@ -182,15 +188,116 @@ class Camera:
         )
 
     @classmethod
-    def resolve(cls, camera, bounds, aspect: float) -> Camera:
-        """A `Camera` from a Camera or a preset name ("three_quarter" or "top")."""
+    def resolve(cls, camera, bounds, aspect: float, bodies=None) -> Camera:
+        """A `Camera` from a Camera, a `CloseUp` or a preset name ("three_quarter", "top",
+        or "close_up", which is ``CloseUp()``: it needs the frame's ``bodies``)."""
         if isinstance(camera, Camera):
             return camera
+        if isinstance(camera, CloseUp):
+            return camera.camera(bodies, aspect)
         if isinstance(camera, str):
             if camera in CAMERAS:
                 return _preset(camera, tuple(float(b) for b in bounds), float(aspect))
-            raise ValueError(f"camera must be one of {CAMERAS} or a Camera; got {camera!r}")
-        raise TypeError(f"camera must be one of {CAMERAS} or a Camera; got {type(camera).__name__}")
+            if camera == "close_up":
+                return CloseUp().camera(bodies, aspect)
+            raise ValueError(
+                f"camera must be one of {_NAMES}, a CloseUp or a Camera; got {camera!r}"
+            )
+        raise TypeError(
+            f"camera must be one of {_NAMES}, a CloseUp or a Camera; got {type(camera).__name__}"
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class CloseUp:
+    """The close-up preset ("close_up"): a body and its dent, low and from the side.
+
+    The camera follows the body across the water: it looks at the point of the rest water
+    level (y = 0) under the body's centre, so frames whose body rests at the same (x, z)
+    share one camera whatever the water does (a softer spring's deeper dent included).
+    Its distance makes the body plus ``margin`` on either side fill the image's width.
+
+    Attributes:
+        body: index into the frame's body arrays (None: the last active body; the paper's
+            pool lists the player first, so that is the pink body of ``paper_pool``).
+        elevation: degrees above the water the camera looks down from, in (0, 90).
+        azimuth: degrees from the pool's open side (-z, where the paper's camera stands)
+            towards -x, in [-180, 180].
+        margin: water shown beyond the body's horizontal radius on each side (world units,
+            > 0); the dent of Eq. 1 spreads about 2-3 units around its push point.
+        fov_y: vertical field of view in degrees, in (1, 120).
+    """
+
+    body: int | None = None
+    elevation: float = 13.0
+    azimuth: float = 20.0
+    margin: float = 2.2
+    fov_y: float = 35.0
+
+    def __post_init__(self):
+        if self.body is not None and (
+            isinstance(self.body, bool) or not isinstance(self.body, int | np.integer)
+        ):
+            raise TypeError(f"CloseUp.body must be an int index or None; got {self.body!r}")
+        for name, lo, hi in (
+            ("elevation", 0.0, 90.0),
+            ("azimuth", -180.0, 180.0),
+            ("fov_y", 1.0, 120.0),
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"CloseUp.{name} must be in [{lo:g}, {hi:g}] degrees; got {v!r}")
+        if self.elevation <= 0 or self.elevation >= 90 or self.fov_y <= 1:
+            raise ValueError(
+                f"CloseUp needs 0 < elevation < 90 and fov_y > 1 degrees; got "
+                f"elevation={self.elevation}, fov_y={self.fov_y}"
+            )
+        if not (math.isfinite(self.margin) and self.margin > 0):
+            raise ValueError(f"CloseUp.margin must be > 0 world units; got {self.margin!r}")
+
+    def index(self, bodies) -> int:
+        """The index of the body followed in these body arrays (`check_bodies`' format)."""
+        bodies = check_bodies(bodies)
+        if bodies is None or not len(bodies["kind"]):
+            raise ValueError(
+                "camera 'close_up' follows a body, and this frame has none: give the frame "
+                "bodies (figures.frame(scene, state) does) or pass a Camera"
+            )
+        n = len(bodies["kind"])
+        if self.body is None:
+            active = np.flatnonzero(bodies["active"])
+            if not len(active):
+                raise ValueError("camera 'close_up': no body of this frame is active")
+            return int(active[-1])
+        if not -n <= self.body < n:
+            raise ValueError(f"CloseUp.body is {self.body}, but the frame has {n} bodies")
+        k = int(self.body) % n
+        if not bodies["active"][k]:
+            raise ValueError(f"CloseUp.body {self.body} is not active in this frame")
+        return k
+
+    def camera(self, bodies, aspect: float) -> Camera:
+        """The `Camera` framing the followed body of ``bodies`` (the body arrays) in an
+        image of width / height = ``aspect``."""
+        b = check_bodies(bodies)
+        k = self.index(b)
+        _, horiz = extents(b)
+        x, _, z = (float(c) for c in b["position"][k])
+        target = np.array([x, 0.0, z])
+        el, az = math.radians(self.elevation), math.radians(self.azimuth)
+        towards_eye = np.array(
+            [-math.sin(az) * math.cos(el), math.sin(el), -math.cos(az) * math.cos(el)]
+        )
+        half_w = float(horiz[k]) + self.margin
+        tan_x = math.tan(math.radians(self.fov_y) / 2) * float(aspect)
+        dist = half_w / tan_x
+        return Camera(
+            eye=tuple(target + dist * towards_eye),
+            target=tuple(target),
+            fov_y=self.fov_y,
+            near=0.05 * dist,
+            far=60.0 * dist,
+        )
 
 
 @functools.lru_cache(maxsize=64)

@@ -24,8 +24,7 @@ show the term gets it):
 * ripples come from the ripple layer, which is 0 outside the rings' quads (plus the
   layer's bilinear footprint).
 
-`water_classes_reference` is the rule in numpy; `water_classes` runs the same rule compiled
-(`_cull_native`, numba) where it can, and falls back to the reference.
+`water_classes` is the rule; `water_variants` applies it to a frame.
 """
 
 from __future__ import annotations
@@ -34,9 +33,10 @@ import math
 
 import numpy as np
 
-from ._bodies import BOX, CAPSULE
+from .._kinds import BOX, CAPSULE
+from ._bodies import rotation_matrices
 
-__all__ = ["FOAM", "RIPPLES", "body_boxes", "water_classes", "water_classes_reference"]
+__all__ = ["FOAM", "RIPPLES", "body_boxes", "water_classes", "water_variants"]
 
 FOAM, RIPPLES = 1, 2
 
@@ -71,8 +71,6 @@ def body_boxes(bodies) -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned bounding boxes (lo, hi), each (N, 3), of the bodies of a checked body
     dict (world units), as the renderer draws them: a sphere's radius, a capsule's segment
     (half-length ``size[1]`` along its local x) plus its radius, a box's half extents."""
-    from ._bodies import rotation_matrices
-
     c = np.asarray(bodies["position"], np.float64)
     size = np.abs(np.asarray(bodies["size"], np.float64))
     kind = np.asarray(bodies["kind"])
@@ -96,8 +94,7 @@ FLAT, WALLS, SHORE = 0, 1, 2  # how `_floor_clear` tests a floor (see _floor_pla
 
 
 def _floor_planes(floor, bounds) -> tuple:
-    """How the floor's mesh is tested, shared by both forms of the rule: (mode, w, k, s, kk,
-    ss). mode FLAT: the mesh's breaks are not where Floor.height has them, only the flat
+    """How the floor's mesh is tested: (mode, w, k, s, kk, ss). mode FLAT: the mesh's breaks are not where Floor.height has them, only the flat
     bottom counts as clear; WALLS: the four wall planes (slope k, s = sqrt(1 + k^2)) of
     walls w wide; SHORE: those and the shore ramp's plane (slope kk, ss = sqrt(1 + kk^2))."""
     x0, x1, z0, z1 = (float(b) for b in bounds)
@@ -167,39 +164,6 @@ def water_classes(
     rings=None,
     ring_grid=None,
 ) -> np.ndarray:
-    """`water_classes_reference`, compiled where numba is (the same classes, bit for bit)."""
-    from . import _cull_native
-
-    reach = np.asarray(reach, np.float64)
-    foam_all = reach.ndim == 0 and not np.isfinite(reach)
-    if not _cull_native.available() or (floor is None and not foam_all):
-        return water_classes_reference(
-            positions,
-            triangles,
-            reach=reach,
-            floor=floor,
-            bounds=bounds,
-            bodies=bodies,
-            rings=rings,
-            ring_grid=ring_grid,
-        )
-    blo, bhi = _active_boxes(None if foam_all else bodies)
-    return _cull_native.water_classes_native(
-        positions, triangles, reach, floor, bounds, blo, bhi, rings, ring_grid, foam_all
-    )
-
-
-def water_classes_reference(
-    positions,
-    triangles,
-    *,
-    reach,
-    floor=None,
-    bounds=None,
-    bodies=None,
-    rings=None,
-    ring_grid=None,
-) -> np.ndarray:
     """Shader variant per water triangle: FOAM | RIPPLES bits, (T,) uint8.
 
     Args:
@@ -238,3 +202,46 @@ def water_classes_reference(
         origin, cell, shape = ring_grid
         cls[_covered(lo[:, [0, 2]], hi[:, [0, 2]], rings, origin, cell, shape)] |= RIPPLES
     return cls
+
+
+def water_variants(
+    positions, triangles, cam, style, foam_max, floor, bounds, bodies, rings, ripple_rect
+) -> np.ndarray:
+    """`water_classes` of one frame: each water triangle's variant, (T,) uint8.
+
+    Args:
+        positions: (V, 3) float64 water positions as drawn (waves included).
+        triangles: (T, 3) int vertex indices.
+        cam: the frame's `Camera`; style: its `Style`; foam_max: the foam noise's largest
+            value (plus a filter step); floor, bounds: the `Floor` and the pool.
+        bodies: the checked body dict or None.
+        rings: (R, 4) [x0, z0, x1, z1] world rectangles outside which the ripple layer reads
+            0, or None; ripple_rect: the layer's (x0, z0, size_x, size_z), which a grid of
+            64 cells along its longer side covers for the rings' test.
+    """
+    # the thickness below which foam can show, plus a margin for depth precision
+    thin = style.foam_distance * foam_max / style.foam_amount
+    if foam_max >= style.foam_amount:
+        reach = math.inf
+    elif cam.ortho:  # every ray is the view axis
+        reach = thin * 1.05 + 0.05
+    else:  # each triangle's most oblique corner ray (see the module docstring)
+        d = positions - np.asarray(cam.eye, np.float64)
+        cos_v = (d @ np.asarray(cam.forward, np.float64)) / np.maximum(
+            np.linalg.norm(d, axis=1), 1e-12
+        )
+        cos_t = cos_v[triangles].min(axis=1)
+        reach = np.where(cos_t > 1e-3, thin / np.maximum(cos_t, 1e-3) * 1.05 + 0.05, np.inf)
+    x0, z0, sx, sz = ripple_rect
+    cell = max(sx, sz) / 64.0
+    grid = (np.array([x0, z0]), cell, (int(sx / cell) + 1, int(sz / cell) + 1))
+    return water_classes(
+        positions,
+        triangles,
+        reach=reach,
+        floor=floor,
+        bounds=bounds,
+        bodies=bodies,
+        rings=rings,
+        ring_grid=grid,
+    )

@@ -1,4 +1,5 @@
-"""Ripples: a seeded, deterministic ring-particle system per body (the paper's ripple layer).
+"""Ripples: a seeded, deterministic ring-particle system per body (the paper's ripple layer),
+or the layer made from the simulated heights (`HeightRipples`, for water with a wave term).
 
 Rendering module (numpy only). In the paper's Unity project each body carries a particle
 system that follows it; a top-down camera renders the particles into a texture the water
@@ -16,7 +17,7 @@ import numpy as np
 
 from ._bodies import check_bodies, extents
 
-__all__ = ["Ripples"]
+__all__ = ["HeightRipples", "Ripples"]
 
 
 class Ripples:
@@ -173,3 +174,53 @@ class Ripples:
             "width": (self.width * (1 + 1.5 * a)).astype(np.float32),
             "intensity": (0.95 * (1 - a) ** 1.5 * np.minimum(1.0, a * 12)).astype(np.float32),
         }
+
+
+class HeightRipples:
+    """The ripple layer from the simulated water instead of particles.
+
+    With a wave term (``WaterParams.wave_speed`` > 0) the heights themselves carry rings that
+    travel, so the layer can show them: its intensity at each texel is the surface's slope
+    |grad u_y| there (bilinear in the grid's cells), over ``slope`` and clipped to [0, 1].
+    Pass one as a `Frame`'s ``ripples``; it keeps no state.
+
+    Args:
+        slope: the slope (height per world unit) drawn at full intensity, > 0.
+    """
+
+    def __init__(self, slope: float = 0.05):
+        if not (math.isfinite(slope) and slope > 0):
+            raise ValueError(f"HeightRipples.slope must be finite and > 0; got {slope!r}")
+        self.slope = float(slope)
+
+    def layer(self, mesh, vertices, rect, size) -> np.ndarray:
+        """The layer, (rows along z, columns along x) float32 in [0, 1], ``size`` = (columns,
+        rows) texels over ``rect`` = (x0, z0, size_x, size_z): the texture's layout.
+
+        Args:
+            mesh: the `jaxwater.Mesh` of the vertices; vertices: (V, 3) world positions.
+        """
+        nx, nz = mesh.shape
+        h = np.asarray(vertices, np.float64)[:, 1].reshape(nx, nz)
+        gx, gz = np.gradient(h, mesh.spacing) if min(nx, nz) > 1 else (0 * h, 0 * h)
+        mag = np.hypot(gx, gz)
+        cols, rows = size
+        x0, z0, sx, sz = rect
+        x = x0 + (np.arange(cols) + 0.5) * sx / cols
+        z = z0 + (np.arange(rows) + 0.5) * sz / rows
+        fx = (x - mesh.origin[0]) / mesh.spacing
+        fz = (z - mesh.origin[1]) / mesh.spacing
+        inside = ((fx >= 0) & (fx <= nx - 1))[None, :] & ((fz >= 0) & (fz <= nz - 1))[:, None]
+        ix = np.clip(np.floor(fx).astype(int), 0, max(nx - 2, 0))
+        iz = np.clip(np.floor(fz).astype(int), 0, max(nz - 2, 0))
+        ax = np.clip(fx - ix, 0, 1)[None, :]
+        az = np.clip(fz - iz, 0, 1)[:, None]
+        jx, jz = np.minimum(ix + 1, nx - 1), np.minimum(iz + 1, nz - 1)
+        m = mag.T  # (nz, nx): rows along z
+        v = (
+            m[iz][:, ix] * (1 - ax) * (1 - az)
+            + m[iz][:, jx] * ax * (1 - az)
+            + m[jz][:, ix] * (1 - ax) * az
+            + m[jz][:, jx] * ax * az
+        )
+        return np.where(inside, np.clip(v / self.slope, 0.0, 1.0), 0.0).astype(np.float32)

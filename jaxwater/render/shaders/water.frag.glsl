@@ -1,5 +1,5 @@
 #version 330
-// Water pass, fragment stage: the paper's water shader (DESIGN.md, from its Unity project).
+// Water pass, fragment stage: the paper's water shader (the values of its Unity project).
 //   depth fade(d) = saturate((scene eye depth - water eye depth) / d)
 //   colour        = lerp(shallow, deep, depth fade(depth_distance = 10))
 //   foam          = step(depth fade(foam_distance = 0.5) * foam_amount (1.1), scrolling noise)
@@ -10,7 +10,8 @@
 // sides of every branch, uniform or not, so only a compile-time switch saves work.
 //   FOAM:    the foam lines (the renderer leaves them out for triangles deep enough and far
 //            enough from every opaque surface that the step is 0 there);
-//   RIPPLES: the ripple layer (left out for triangles away from every live ring).
+//   RIPPLES: the ripple layer (left out for triangles away from every live ring);
+//   WIREFRAME: the grid's edges drawn on the surface (only when Style.wireframe > 0).
 uniform sampler2D scene_color;
 uniform sampler2D scene_eye;     // r: the opaque pass's eye depth (float)
 uniform sampler2D foam_noise;   // r: gradient noise in [0, 1]
@@ -26,12 +27,18 @@ uniform vec3 foam_color;
 uniform float foam_distance;
 uniform float foam_amount;
 uniform float ripple_cutoff;
+uniform float wireframe;        // line opacity
+uniform vec3 wireframe_color;
+uniform float wireframe_width;  // pixels
 
 in float v_eye_depth;
 in vec2 v_grad;
 in vec4 v_light;
 in vec2 v_foam_uv;
 in vec2 v_ripple_uv;
+#if WIREFRAME
+in vec2 v_grid;
+#endif
 out vec4 frag;
 
 void main() {
@@ -59,5 +66,14 @@ void main() {
     float r = texture(ripple_tex, v_ripple_uv).r;
     foam = max(foam, smoothstep(1.0 - ripple_cutoff, ripple_cutoff, r));
 #endif
-    frag = vec4(mix(col, foam_color, foam), 1.0);
+    col = mix(col, foam_color, foam);
+#if WIREFRAME
+    // grid lines where ix, iz or ix + iz is a whole number (the quads' edges and the cells'
+    // diagonals, from b = (ix + 1, iz) to c = (ix, iz + 1)), a constant width on screen
+    vec3 g = vec3(v_grid, v_grid.x + v_grid.y);
+    vec3 dist = abs(fract(g + 0.5) - 0.5) / max(fwidth(g), vec3(1e-6));
+    vec3 on = 1.0 - smoothstep(vec3(0.5 * wireframe_width - 0.5), vec3(0.5 * wireframe_width + 0.5), dist);
+    col = mix(col, wireframe_color, wireframe * max(max(on.x, on.y), 0.5 * on.z));
+#endif
+    frag = vec4(col, 1.0);
 }

@@ -29,12 +29,14 @@ uniform float specular;
 uniform float foam_tile;       // world units per noise texture tile (foam)
 uniform vec2 foam_scroll;      // world units per second
 uniform vec4 pool;             // ripple texture rectangle: x0, z0, size_x, size_z
+uniform float relief;          // shading by the deformed grid's normal (0: none)
 out vec3 v_world;
 out float v_eye_depth;
 out vec2 v_grad;       // refraction offset: the noise gradient x refraction, in screen axes
 out vec4 v_light;      // (1 - fresnel, fresnel * sky + specular * sun): col * x + yzw
 out vec2 v_foam_uv;    // foam noise texture coordinate (scrolling)
 out vec2 v_ripple_uv;  // ripple layer texture coordinate
+out vec2 v_grid;       // the vertex's grid coordinates (ix, iz): the wireframe's lines
 
 vec3 vertex(int ix, int iz) {
     ix = clamp(ix, 0, grid.x - 1);
@@ -56,6 +58,9 @@ void main() {
     tz.y += dot(w.yz, tz.xz);
     vec3 n = cross(tz, tx);
     n = n / max(length(n), 1e-12);
+    // relief: Lambert by the deformed (not the noise) normal, relative to flat water, so the
+    // dent's slopes read; exactly 1 when relief = 0 (the paper's shader)
+    float shade = max(1.0 + relief * (dot(n, sun_dir) - sun_dir.y), 0.0);
 
     vec2 g = textureLod(normal_noise, (p.xz + normal_scroll * time) / normal_tile, 0.0).rg;
     g = (g - 0.5) * 2.0;
@@ -69,9 +74,10 @@ void main() {
     vec3 h = normalize(sun_dir + v);
     float spec = pow(max(dot(n, h), 0.0), shininess);
     // mix(col, sky, fresnel) + sun * specular * spec, folded into one multiply-add per pixel
-    v_light = vec4(1.0 - fresnel, fresnel * sky_color + (specular * spec) * sun_color);
+    v_light = vec4((1.0 - fresnel) * shade, fresnel * sky_color + (specular * spec) * sun_color);
     v_foam_uv = (p.xz + foam_scroll * time) / foam_tile;
     v_ripple_uv = (p.xz - pool.xy) / pool.zw;
+    v_grid = vec2(ix, iz);
 
     v_world = p;
     v_eye_depth = -(view * vec4(p, 1.0)).z;
