@@ -21,70 +21,33 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
-# name -> submodule that defines it (re-exported lazily, see __getattr__)
-_EXPORTS = {
-    "enable_compilation_cache": "._cache",
-    "closed_form_metrics": "._closed_form",
-    "closed_form_start": "._closed_form",
-    "discrete_from_poles": "._closed_form",
-    "poles": "._closed_form",
-    "METRICS": "._curve_metrics",
-    "exact_metrics": "._curve_metrics",
-    "smooth_metrics": "._curve_metrics",
-    "looks_folder": "._looks",
-    "FitResult": "._result",
-    "save_result": "._result",
-    "fit": "._solve",
-    "fit_batch": "._solve",
-    "fit_surface": "._waves",
-    "landscape": "._plot",
-    "plot_curve": "._plot",
-    "plot_landscape": "._plot",
-    "plot_result": "._plot",
-    "KINDS": "._settling",
-    "SettlingTest": "._settling",
-    "depth_under_body": "._settling",
-    "probe_curve": "._settling",
-    "probe_curve_np": "._settling",
-    "PARAMS": "._targets",
-    "TOLERANCES": "._targets",
-    "Target": "._targets",
-    "load_curve": "._targets",
-    "load_target": "._targets",
-    "target_from_dict": "._targets",
+# submodule -> the names it defines, re-exported lazily (see __getattr__)
+_MODULES = {
+    "_cache": ("enable_compilation_cache",),
+    "_closed_form": ("closed_form_metrics", "closed_form_start", "discrete_from_poles", "poles"),
+    "_curve_metrics": ("METRICS", "exact_metrics", "smooth_metrics"),
+    "_looks": ("looks_folder",),
+    "_plot": ("landscape", "plot_curve", "plot_landscape", "plot_result"),
+    "_result": ("FitResult", "save_result"),
+    "_settling": ("KINDS", "SettlingTest", "depth_under_body", "probe_curve", "probe_curve_np"),
+    "_solve": ("fit", "fit_batch"),
+    "_targets": ("PARAMS", "TOLERANCES", "Target", "load_curve", "load_target", "target_from_dict"),
+    "_waves": ("fit_surface",),
 }
-
+_EXPORTS = {name: "." + mod for mod, names in _MODULES.items() for name in names}
 __all__ = sorted(_EXPORTS)
 
-if TYPE_CHECKING:  # static tools see the real names
-    from ._cache import enable_compilation_cache as enable_compilation_cache
-    from ._closed_form import closed_form_metrics as closed_form_metrics
-    from ._closed_form import closed_form_start as closed_form_start
-    from ._closed_form import discrete_from_poles as discrete_from_poles
-    from ._closed_form import poles as poles
-    from ._curve_metrics import METRICS as METRICS
-    from ._curve_metrics import exact_metrics as exact_metrics
-    from ._curve_metrics import smooth_metrics as smooth_metrics
-    from ._looks import looks_folder as looks_folder
-    from ._plot import landscape as landscape
-    from ._plot import plot_curve as plot_curve
-    from ._plot import plot_landscape as plot_landscape
-    from ._plot import plot_result as plot_result
-    from ._result import FitResult as FitResult
-    from ._result import save_result as save_result
-    from ._settling import KINDS as KINDS
-    from ._settling import SettlingTest as SettlingTest
-    from ._settling import depth_under_body as depth_under_body
-    from ._settling import probe_curve as probe_curve
-    from ._settling import probe_curve_np as probe_curve_np
-    from ._solve import fit as fit
-    from ._solve import fit_batch as fit_batch
-    from ._targets import PARAMS as PARAMS
-    from ._targets import TOLERANCES as TOLERANCES
-    from ._targets import Target as Target
-    from ._targets import load_curve as load_curve
-    from ._targets import load_target as load_target
-    from ._targets import target_from_dict as target_from_dict
+if TYPE_CHECKING:  # static tools see the real names (re-exported through __all__)
+    from ._cache import enable_compilation_cache  # noqa: F401
+    from ._closed_form import closed_form_metrics, closed_form_start, discrete_from_poles, poles  # noqa: F401
+    from ._curve_metrics import METRICS, exact_metrics, smooth_metrics  # noqa: F401
+    from ._looks import looks_folder  # noqa: F401
+    from ._plot import landscape, plot_curve, plot_landscape, plot_result  # noqa: F401
+    from ._result import FitResult, save_result  # noqa: F401
+    from ._settling import KINDS, SettlingTest, depth_under_body, probe_curve, probe_curve_np  # noqa: F401
+    from ._solve import fit, fit_batch  # noqa: F401
+    from ._targets import PARAMS, TOLERANCES, Target, load_curve, load_target, target_from_dict  # noqa: F401
+    from ._waves import fit_surface  # noqa: F401
 
 
 def __getattr__(name: str):

@@ -14,9 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._io import atomic_path
-from .._water import WaterParams, _params_from
+from .._water import WaterParams
 from ._curve_metrics import METRICS, exact_metrics
-from ._settling import SettlingTest, probe_curve, probe_curve_np
+from ._settling import SettlingTest, probe_curve_np, unchecked_curve
 
 __all__ = ["landscape", "plot_curve", "plot_landscape", "plot_result"]
 
@@ -69,44 +69,20 @@ def plot_curve(result, ax=None, path=None):
         tc, yc = tg.curve
         ax.plot(tc, yc, ".", ms=3, color="k", alpha=0.6, label="target curve")
     ax.plot(t, y, color="tab:blue", lw=2, label="fitted")
-    w = tg.metrics
-    final = result.metrics["sag"]
-    if "sag" in w:
-        ax.axhline(w["sag"], color=_COLORS["sag"], lw=1, ls=":", label=f"wanted sag {w['sag']:g}")
-    if "peak" in w:
-        ax.axhline(
-            w["peak"], color=_COLORS["peak"], lw=1, ls=":", label=f"wanted peak {w['peak']:g}"
-        )
+    w, final = tg.metrics, result.metrics["sag"]
+    lines = {"sag": (w.get("sag"), "sag {:g}"), "peak": (w.get("peak"), "peak {:g}")}
     if "overshoot" in w and tg.test.kind in ("landing", "pool"):
-        lvl = final * (1 + w["overshoot"])
-        ax.axhline(
-            lvl,
-            color=_COLORS["overshoot"],
-            lw=1,
-            ls=":",
-            label=f"wanted overshoot {100 * w['overshoot']:g} %",
-        )
+        lines["overshoot"] = (final * (1 + w["overshoot"]), f"overshoot {100 * w['overshoot']:g} %")
+    for k, (level, label) in lines.items():
+        if level is not None:
+            ax.axhline(level, color=_COLORS[k], lw=1, ls=":", label="wanted " + label.format(level))
     if "settling_time" in w:
-        ax.axvline(
-            w["settling_time"],
-            color=_COLORS["settling_time"],
-            lw=1,
-            ls=":",
-            label=f"wanted settling {w['settling_time']:g} s",
-        )
-        y0 = y[0]
-        ref = (
-            abs(final - y0)
-            if abs(final - y0) > 1e-5 * np.max(np.abs(y - y0))
-            else np.max(np.abs(y - final))
-        )
+        st, col = w["settling_time"], _COLORS["settling_time"]
+        ax.axvline(st, color=col, lw=1, ls=":", label=f"wanted settling {st:g} s")
+        move = abs(final - y[0])
+        ref = move if move > 1e-5 * np.max(np.abs(y - y[0])) else np.max(np.abs(y - final))
         ax.axhspan(
-            final - 0.02 * ref,
-            final + 0.02 * ref,
-            color=_COLORS["settling_time"],
-            alpha=0.12,
-            lw=0,
-            label="2 % band",
+            final - 0.02 * ref, final + 0.02 * ref, color=col, alpha=0.12, lw=0, label="2 % band"
         )
     ax.invert_yaxis()
     ax.set_xlabel("time (s)")
@@ -128,10 +104,8 @@ def plot_curve(result, ax=None, path=None):
 @functools.lru_cache(maxsize=8)
 def _grid_fn(test: SettlingTest, n_steps: int):
     def one(p4):
-        params = _params_from(p4[0], p4[1], p4[2], p4[3])
         # The grid is built positive and stable in `landscape`: no traced checks needed.
-        t, y = probe_curve(test, params, None, n_steps, checked=False)
-        mask = t <= test.duration + 0.5 * params.dt
+        t, y, mask = unchecked_curve(test, p4, n_steps)
         m = exact_metrics(t, y, mask)
         return jnp.stack([m[k] for k in METRICS]), t, y
 

@@ -101,33 +101,21 @@ class SettlingTest(eqx.Module):
     height: float = eqx.field(static=True, default=0.5)
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"test kind must be one of {', '.join(KINDS)}; got {self.kind!r}")
+        for name, allowed in (("kind", KINDS), ("push", TEST_PUSHES + (None,)), ("shape", SHAPES)):
+            if getattr(self, name) not in allowed:
+                names = ", ".join(a for a in allowed if a)
+                raise ValueError(f"test {name} must be one of {names}; got {getattr(self, name)!r}")
         if self.push is None:
             object.__setattr__(self, "push", "fixed" if self.kind == "release" else "recast")
-        if self.push not in TEST_PUSHES:
-            raise ValueError(
-                f"test push must be one of {', '.join(TEST_PUSHES)}; got {self.push!r}"
-            )
-        if self.shape not in SHAPES:
-            raise ValueError(f"test shape must be one of {', '.join(SHAPES)}; got {self.shape!r}")
         if self.kind == "pool":
             if self.push != "recast":
                 raise ValueError("a pool test re-casts its pushes as the pool does (push 'recast')")
             if tuple(self.pool) != (15.0, 20.0) or self.spacing != 0.5:
                 raise ValueError("a pool test runs on the paper's pool (15 x 20 at 0.5)")
             r0, h0 = SHAPE_SIZES[self.shape]
-            if self.radius is None:
-                object.__setattr__(self, "radius", r0)
+            object.__setattr__(self, "radius", r0 if self.radius is None else self.radius)
             if self.half_length is None:
                 object.__setattr__(self, "half_length", h0)
-            for name in ("radius", "height") + (
-                ("half_length",) if self.shape == "capsule" else ()
-            ):
-                v = getattr(self, name)
-                ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                if not ok or v < 0 or (name == "radius" and v == 0):
-                    raise ValueError(f"test {name} must be a finite number > 0; got {v!r}")
         if self.kind == "release" and self.push == "recast":
             # At a vertex the re-cast hit normal jumps between the triangles around it, so
             # the resting state under a re-cast push is a 2-cycle, not a unique start.
@@ -135,12 +123,17 @@ class SettlingTest(eqx.Module):
                 "test push 'recast' is for landing and impact; a release starts from the "
                 "resting state under a fixed push point (use push = 'fixed')"
             )
-        for name in ("mass", "duration", "speed"):
+        sizes = ("radius", "half_length", "height") if self.kind == "pool" else ()
+        for name in ("mass", "duration", "speed", "spacing", *sizes):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"test {name} must be a finite number; got {v!r}")
-            if v <= 0:
+                raise ValueError(f"test {name} must be a number (finite); got {v!r}")
+            if v < 0 or (v == 0 and name not in ("half_length", "height")):
                 raise ValueError(f"test {name} must be > 0; got {v!r}")
+        if len(self.pool) != 2 or not all(isinstance(v, int | float) and v > 0 for v in self.pool):
+            raise ValueError(
+                f"test pool must be [size_x, size_z] > 0 in world units; got {self.pool}"
+            )
 
     @property
     def force(self) -> float:
@@ -177,8 +170,11 @@ def _centre_push(force) -> Pushes:
     return Pushes(jnp.zeros((1, 3)), jnp.array([[0.0, 1.0, 0.0]]), jnp.reshape(force, (1,)))
 
 
-def _recast_pushes(mesh: Mesh, state: WaterState, force) -> Pushes:
-    """The paper's project: ray cast down at the body's (x, z) = (0, 0), push at hit point."""
+def _push(mesh: Mesh, state: WaterState, push: str, force) -> Pushes:
+    """The test's push of ``force`` newtons: "fixed" (`_centre_push`) or "recast" (the paper's
+    project: ray cast down at the body's (x, z) = (0, 0), push at the hit point)."""
+    if push == "fixed":
+        return _centre_push(force)
     pos = mesh.rest.astype(state.displacement.dtype) + state.displacement
     h, n = surface_at(mesh, pos, jnp.zeros(1), jnp.zeros(1))
     pts = jnp.stack([jnp.zeros(1), h, jnp.zeros(1)], axis=-1)
@@ -206,8 +202,9 @@ def _resting_state(params: WaterParams, mesh: Mesh, push: str, force) -> WaterSt
 
     def accel(u):
         st = WaterState(displacement=u, velocity=jnp.zeros_like(u))
-        pushes = _centre_push(force) if push == "fixed" else _recast_pushes(mesh, st, force)
-        return _from_rows(_step_rows(unit, rest, _to_rows(st), pushes)).velocity
+        return _from_rows(
+            _step_rows(unit, rest, _to_rows(st), _push(mesh, st, push, force))
+        ).velocity
 
     def body(_, u):
         return 0.5 * u + 0.5 * accel(u) / params.spring
@@ -229,15 +226,9 @@ def _probe_rollout(params, mesh, state0, forces, n_steps, idx, push, checked):
     ft = state0.displacement.dtype
     rest = _rest_rows(mesh, ft)
 
-    def pushes_of(rows, f):
-        if forces is None:
-            return Pushes.none()
-        if push == "recast":
-            return _recast_pushes(mesh, _from_rows(rows), f)
-        return _centre_push(f)
-
     def body(rows, f):
-        rows = _step_rows(params, rest, rows, pushes_of(rows, f))
+        pushes = Pushes.none() if forces is None else _push(mesh, _from_rows(rows), push, f)
+        rows = _step_rows(params, rest, rows, pushes)
         return rows, rows[1][idx]
 
     xs = None if forces is None else jnp.broadcast_to(jnp.asarray(forces, ft), (n_steps,))
@@ -333,19 +324,24 @@ def probe_curve_np(test: SettlingTest, params: WaterParams) -> tuple[np.ndarray,
     p4 = [float(np.asarray(v)) for v in leaves]
     _check_params_concrete(*p4)
     n_steps = test.n_steps(p4[3])
-    t, y = _probe_fn(test, n_steps)(jnp.asarray(p4, float_dtype()))
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    keep = t <= test.duration + 0.5 * p4[3]
-    return t[keep], y[keep]
+    t, y, keep = map(np.asarray, _probe_fn(test, n_steps)(jnp.asarray(p4, float_dtype())))
+    return t[keep].astype(float), y[keep].astype(float)
+
+
+def unchecked_curve(test: SettlingTest, p4, n_steps: int):
+    """`probe_curve` of p4 = (spring, damping, force_offset, dt) without traced checks, and
+    the mask of its samples within ``test.duration``: (t, depth, mask).
+
+    For callers that checked the parameters in Python (the fit's box is checked stable when
+    the target is read; the landscape's grid is built stable); without error callbacks the
+    compiled program can be kept in JAX's persistent cache.
+    """
+    params = _params_from(p4[0], p4[1], p4[2], p4[3])
+    t, y = probe_curve(test, params, None, n_steps, checked=False)
+    return t, y, t <= test.duration + 0.5 * params.dt  # samples are whole steps apart
 
 
 @functools.lru_cache(maxsize=64)
 def _probe_fn(test: SettlingTest, n_steps: int):
-    """Jitted unchecked probe curve of p4 = (spring, damping, force_offset, dt)."""
-
-    def run(p4):
-        params = _params_from(p4[0], p4[1], p4[2], p4[3])
-        return probe_curve(test, params, None, n_steps, checked=False)
-
-    return jax.jit(run)
+    """Jitted `unchecked_curve` of one test and horizon."""
+    return jax.jit(lambda p4: unchecked_curve(test, p4, n_steps))

@@ -30,11 +30,10 @@ import numpy as np
 import optimistix as optx
 
 from .. import metrics as exact
-from .._water import _params_from
 from ._closed_form import closed_form_start
 from ._curve_metrics import METRICS, exact_metrics, smooth_metrics
 from ._result import NEEDS_SETTLED, FitResult, checked_result
-from ._settling import SettlingTest, probe_curve
+from ._settling import SettlingTest, unchecked_curve
 from ._targets import _SETTLE_MARGIN, PARAMS, Target, load_target
 
 __all__ = ["fit", "fit_batch", "levenberg_marquardt", "result_name"]
@@ -126,12 +125,8 @@ def _z_of(values, lo, hi, margin: float = 1e-4):
 
 def _model(spec: _Spec, z, args):
     p4 = args["base"].astype(z.dtype).at[jnp.array(spec.free_idx)].set(_theta(z, args))
-    params = _params_from(p4[0], p4[1], p4[2], p4[3])
-    # The box was checked stable when the target was read and _theta stays strictly inside
-    # it, so the rollout needs no traced checks (and its program stays cacheable on disk).
-    t, y = probe_curve(spec.test, params, None, spec.n_steps, checked=False)
-    mask = t <= spec.test.duration + 0.5 * params.dt  # samples are whole steps apart
-    return t, y, mask
+    # The box was checked stable when the target was read and _theta stays strictly inside it.
+    return unchecked_curve(spec.test, p4, spec.n_steps)
 
 
 # Which metrics are measured against the resting depth (see `_result.NEEDS_SETTLED`).

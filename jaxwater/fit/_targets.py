@@ -8,6 +8,7 @@ one, the line.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import re
 import tomllib
@@ -19,7 +20,7 @@ import numpy as np
 
 from .._water import largest_stable_dt
 from ._curve_metrics import METRICS
-from ._settling import KINDS, SHAPES, TEST_PUSHES, SettlingTest
+from ._settling import SettlingTest
 
 __all__ = ["PARAMS", "Target", "load_curve", "load_target", "target_from_dict"]
 
@@ -35,19 +36,7 @@ TOLERANCES = {
     "period": ("rel", 0.01),
 }
 _SECTIONS = {
-    "test": {
-        "kind",
-        "mass",
-        "duration",
-        "push",
-        "speed",
-        "pool",
-        "spacing",
-        "shape",
-        "radius",
-        "half_length",
-        "height",
-    },
+    "test": {f.name for f in dataclasses.fields(SettlingTest)},
     "target": set(METRICS) | {"curve", "curve_tolerance"},
     "free": set(PARAMS),
     "fixed": set(PARAMS),
@@ -271,52 +260,31 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
         if sec not in raw:
             raise ValueError(f"{_where(path, None, None, text)}: missing table [{sec}]")
 
-    # [test]
-    ts = raw["test"]
-    if "kind" not in ts:
-        raise ValueError(
-            f"{_where(path, 'test', None, text)}: missing key kind ({'|'.join(KINDS)})"
-        )
-    kw: dict[str, Any] = {}
+    # [test]: the types here; the values are checked by SettlingTest, named by their key
+    ts = dict(raw["test"])
+    for k in ("kind", "mass", "duration"):
+        if k not in ts:
+            raise ValueError(f"{_where(path, 'test', None, text)}: missing key {k}")
     for k, v in ts.items():
         w = _where(path, "test", k, text)
-        if k in ("kind", "push", "shape"):
-            allowed = {"kind": KINDS, "push": TEST_PUSHES, "shape": SHAPES}[k]
-            if v not in allowed:
-                raise ValueError(f"{w}: must be one of {', '.join(allowed)}; got {v!r}")
-            kw[k] = v
-        elif k == "pool":
+        if k == "pool":
             if not isinstance(v, list | tuple) or len(v) != 2:
                 raise ValueError(f"{w}: must be [size_x, size_z] in world units; got {v!r}")
-            sx, sz = (_number(x, w) for x in v)
-            if sx <= 0 or sz <= 0:
-                raise ValueError(f"{w}: sizes must be > 0; got {v!r}")
-            kw[k] = (sx, sz)
-        else:
-            x = _number(v, w)
-            if x < 0 or (x == 0 and k != "height"):
-                raise ValueError(f"{w}: must be > 0; got {v!r}")
-            kw[k] = x
-    pool_only = [k for k in ("shape", "radius", "half_length", "height") if k in kw]
-    if pool_only and kw.get("kind") != "pool":
+            ts[k] = tuple(_number(x, w) for x in v)
+        elif k not in ("kind", "push", "shape"):
+            ts[k] = _number(v, w)
+    pool_only = [k for k in ("shape", "radius", "half_length", "height") if k in ts]
+    if pool_only and ts["kind"] != "pool":
         raise ValueError(
             f'{_where(path, "test", pool_only[0], text)}: only a pool test (kind = "pool") '
             "has a body shape, radius, half_length or height"
         )
-    if kw.get("kind") == "pool":
-        for k in ("pool", "spacing"):
-            if k in kw:
-                raise ValueError(
-                    f"{_where(path, 'test', k, text)}: a pool test runs on the paper's pool "
-                    "(15 x 20 at spacing 0.5); remove this key"
-                )
-    for k in ("mass", "duration"):
-        if k not in kw:
-            raise ValueError(f"{_where(path, 'test', None, text)}: missing key {k}")
     try:
-        test = SettlingTest(**kw)
+        test = SettlingTest(**ts)
     except ValueError as e:
-        raise ValueError(f"{_where(path, 'test', None, text)}: {e}") from None
+        key = next((k for k in ts if str(e).startswith(f"test {k} ")), None)
+        msg = str(e)[len(f"test {key} ") :] if key else str(e)
+        raise ValueError(f"{_where(path, 'test', key, text)}: {msg}") from None
 
     # [free], [fixed], [start]
     free: dict[str, tuple[float, float]] = {}
