@@ -103,17 +103,6 @@ def setup_pyvista(backend: str | None = None) -> str:
 
 # ----------------------------------------------------------------------------- the pool widget
 
-# Keys (as the browser names them) -> direction on screen (right, forward).
-_KEYS = {
-    "w": (0, 1),
-    "arrowup": (0, 1),
-    "s": (0, -1),
-    "arrowdown": (0, -1),
-    "d": (1, 0),
-    "arrowright": (1, 0),
-    "a": (-1, 0),
-    "arrowleft": (-1, 0),
-}
 # Log-scaled sliders: equal drags multiply the value. Spring 2-400 spans soft to stiff water
 # (the solver is stable up to (2 / dt)^2 = 10,000 at dt = 0.02); damping 0.05-60 goes past
 # 1 / dt = 50, where the solver refuses, so that the refusal can be seen.
@@ -297,18 +286,7 @@ class PoolWidget(RemoteFrameBuffer):
     @property
     def move(self) -> np.ndarray:
         """(2,) world (x, z) direction from the held keys, relative to the camera."""
-        right = np.array([0.0, 0.0])
-        for k in self.held:
-            right += _KEYS[k]
-        n = np.linalg.norm(right)
-        if n == 0:
-            return np.zeros(2)
-        r, f = right / n
-        fwd = self.camera.forward[[0, 2]]
-        fwd = fwd / np.linalg.norm(fwd)
-        side = np.array([-fwd[1], fwd[0]])  # forward x up, on the ground: screen right
-        d = r * side + f * fwd
-        return d / max(1.0, float(np.linalg.norm(d)))
+        return self._sc.key_move(self.held, self.camera.forward[[0, 2]])
 
     # ---- parameters ------------------------------------------------------------------
     def set_params(self, spring=None, damping=None) -> bool:
@@ -444,8 +422,9 @@ class PoolWidget(RemoteFrameBuffer):
         try:
             kind = event.get("event_type") or event.get("type")
             if kind in ("key_down", "key_up"):
-                key = str(event.get("key", "")).lower()
-                if key in _KEYS:
+                # the browser's "ArrowUp" is the "up" of `jaxwater.scene.MOVE_KEYS`
+                key = str(event.get("key", "")).lower().removeprefix("arrow")
+                if key in self._sc.MOVE_KEYS:
                     with self.lock:
                         (self.held.add if kind == "key_down" else self.held.discard)(key)
                     self.request_draw()

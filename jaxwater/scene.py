@@ -69,6 +69,7 @@ from .bodies import Bodies, Body, BodyState
 __all__ = [
     "CLICK_OFFSET",
     "MAX_VELOCITY_CHANGE",
+    "MOVE_KEYS",
     "PLAYER_SPEED",
     "PUSH_MODES",
     "PUSH_NORMALS",
@@ -86,6 +87,18 @@ __all__ = [
 ]
 
 PUSH_MODES = ("paper", "contact")
+# Held keys that move the player: name -> (right, forward) on the screen (`key_move`);
+# `Controls.from_keys` reads the same pairs as world (x, z).
+MOVE_KEYS: dict[str, tuple[float, float]] = {
+    "w": (0.0, 1.0),
+    "up": (0.0, 1.0),
+    "s": (0.0, -1.0),
+    "down": (0.0, -1.0),
+    "d": (1.0, 0.0),
+    "right": (1.0, 0.0),
+    "a": (-1.0, 0.0),
+    "left": (-1.0, 0.0),
+}
 PUSH_NORMALS = ("face", "interpolated")
 IMPACT_PUSHES = ("every", "first", "off")
 _PARAM_NAMES = ("spring", "damping", "force_offset", "dt", "wave_speed")
@@ -167,16 +180,7 @@ class Controls(eqx.Module):
             names = k.split("+") if "+" in k or k in ("up", "down", "left", "right") else list(k)
             d = np.zeros(2)
             for name in names:
-                step = {
-                    "w": (0, 1),
-                    "up": (0, 1),
-                    "s": (0, -1),
-                    "down": (0, -1),
-                    "d": (1, 0),
-                    "right": (1, 0),
-                    "a": (-1, 0),
-                    "left": (-1, 0),
-                }.get(name.lower())
+                step = MOVE_KEYS.get(name.lower())
                 if step is None:
                     raise ValueError(f"keys[{i}]: unknown key {name!r}; use w a s d or arrows")
                 d += step
@@ -210,6 +214,24 @@ class Controls(eqx.Module):
         cp[step : step + n] = np.asarray(point, dtype=float)
         cf[step : step + n] = float(force)
         return Controls(self.move, cp, cf)
+
+
+def key_move(held, forward_xz=(0.0, -1.0)) -> np.ndarray:
+    """The (2,) world (x, z) move of the held `MOVE_KEYS` for a camera looking along
+    ``forward_xz`` on the water: forward keys go along it, right keys to its right seen from
+    above, so the keys follow the screen whatever the camera. Unit length, or zero."""
+    right, fwd = 0.0, 0.0
+    for k in held:
+        if k in MOVE_KEYS:
+            r, f = MOVE_KEYS[k]
+            right, fwd = right + r, fwd + f
+    fx, fz = float(forward_xz[0]), float(forward_xz[1])
+    norm = math.hypot(fx, fz)
+    fx, fz = (0.0, -1.0) if norm < 1e-9 else (fx / norm, fz / norm)
+    # right of forward (fx, fz) seen from above (y up) is (-fz, fx).
+    v = np.array([fwd * fx - right * fz, fwd * fz + right * fx])
+    n = float(np.hypot(*v))
+    return v / n if n > 1e-9 else np.zeros(2)
 
 
 def _check_steps(name, n, minimum: int = 0) -> int:
@@ -783,8 +805,12 @@ def advance(
 ) -> SceneState:
     """n_steps fixed steps with one constant control, in one compiled call.
 
-    For interactive loops: call every frame; n_steps is a traced trip count, so one
-    compilation serves every n_steps (not differentiable in reverse mode: use `simulate`).
+    For interactive loops (`jaxwater play`, the notebook pool): call every frame. One
+    compilation serves a scene's structure: n_steps is a traced trip count and the
+    parameters are traced leaves, so another n_steps, spring, damping or wave speed runs the
+    same executable. The parameters are checked here, in Python, so the executable carries
+    no error callback and JAX's persistent compilation cache can keep it between processes.
+    Not differentiable in reverse mode: use `simulate`.
 
     Args:
         scene, state: the `Scene` and its current `SceneState`.
@@ -809,14 +835,12 @@ def advance(
     if not math.isfinite(cf):
         raise ValueError(f"click_force must be finite; got {click_force!r}")
     _check_state(scene, state)
-    out, reach = _advance(
-        scene,
-        state,
-        jnp.asarray(mv, ft),
-        jnp.asarray(cp, ft),
-        jnp.asarray(cf, ft),
-        jnp.asarray(n_steps, jnp.int32),
+    _check_params_concrete(
+        *(getattr(scene.params, k) for k in _PARAM_NAMES), spacing=scene.mesh.spacing
     )
+    # NumPy arguments: jit takes them as they are (a jnp.asarray is a dispatch each).
+    args = (mv.astype(ft), cp.astype(ft), np.asarray(cf, ft), np.asarray(n_steps, np.int32))
+    out, reach = _advance(scene, state, *args)
     _check_reach(scene, reach)
     return out
 
@@ -826,10 +850,10 @@ _ADVANCE_TRACES = 0  # how many times `_advance` was traced (compiled); for test
 
 @eqx.filter_jit
 def _advance(scene, state, move, cp, cf, n_steps):
-    # n_steps is a traced int32: one executable serves every n (a dynamic trip count).
+    # n_steps is a traced int32: one executable serves every n (a dynamic trip count). The
+    # parameters were checked by `advance` (no traced checks: no host callback).
     global _ADVANCE_TRACES
     _ADVANCE_TRACES += 1
-    scene = _checked_scene(scene)
     rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
 
     def body(_, c):

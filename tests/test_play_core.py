@@ -18,7 +18,7 @@ from jaxwater.play import (
     screen_ray,
     validate,
 )
-from jaxwater.play._core import Controls, clamp_param
+from jaxwater.play._core import HeldKeys, clamp_param
 
 # ----------------------------------------------------------------------------- the clock
 
@@ -70,7 +70,7 @@ def test_clock_bad_input(kw, msg):
 
 
 def test_controls_follow_the_camera():
-    c = Controls()
+    c = HeldKeys()
     assert np.all(c.move() == 0)
     c.press("d")
     # camera looking along -z (screen up is -z): right is +x
@@ -92,7 +92,7 @@ def test_live_params_are_clamped_to_stable_values():
     assert clamp_param("spring", 1e9) == 1000.0
     assert clamp_param("damping", -1) == 0.0
     assert clamp_param("damping", 99) == 45.0
-    # the extremes are stable at the 50 Hz step (DESIGN.md): dt sqrt(spring) < 2, damping dt < 1
+    # the extremes are stable at the 50 Hz step (docs/architecture.md): dt sqrt(spring) < 2, damping dt < 1
     assert 0.02 * math.sqrt(1000.0) < 2 and 45.0 * 0.02 < 1
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from jaxwater import WaterParams
-from jaxwater.play import _physics
+from jaxwater import scene as S
 from jaxwater.play._core import ACTIONS
 from jaxwater.play._physics import ScenePhysics
 
@@ -17,7 +17,7 @@ def test_v_toggles_the_wave_term_without_recompiling():
     phys = ScenePhysics(drop_slots=0)
     phys.advance((0.0, 0.0), 10, click, 10.0)
     off = phys.water_vertices().copy()
-    traces = _physics.TRACES
+    traces = S._ADVANCE_TRACES
     phys.reset()
     phys.set_waves(True)
     assert phys.waves_on and float(phys.params.wave_speed) > 6.0
@@ -27,13 +27,12 @@ def test_v_toggles_the_wave_term_without_recompiling():
     phys.set_waves(False)
     phys.advance((0.0, 0.0), 10, click, 10.0)
     again = phys.water_vertices()
-    assert _physics.TRACES == traces  # no recompile for the toggle
+    assert S._ADVANCE_TRACES == traces  # no recompile for the toggle
     assert np.array_equal(again, off)  # off again: the same bits as before
     assert np.abs(on - off).max() > 1e-3  # on: the water moves differently
     # The scene with the paper's params (no wave term traced at all) gives the same bits.
     plain = ScenePhysics(drop_slots=0)
     plain.scene = plain.scene.replace(params=WaterParams(spring=20.0, damping=5.0))
-    plain._split()
     plain.reset()
     plain.advance((0.0, 0.0), 10, click, 10.0)
     assert not plain.params.waves

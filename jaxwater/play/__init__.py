@@ -16,8 +16,8 @@ from ..render._camera import CAMERAS
 from ._core import (
     DAMPING_RANGE,
     SPRING_RANGE,
-    Controls,
     FixedStepClock,
+    HeldKeys,
     KeyScript,
     parse_keys,
     ray_plane,
@@ -27,8 +27,8 @@ from ._game import PlayConfig
 
 __all__ = [
     "PRESETS",
-    "Controls",
     "FixedStepClock",
+    "HeldKeys",
     "KeyScript",
     "PlayConfig",
     "main",
@@ -196,11 +196,12 @@ def main(args) -> int:
 
     from jaxwater.render import OpenGLUnavailableError
 
-    from ._app import NoDisplayError, enable_compile_cache
+    from ..fit._cache import enable_compilation_cache
+    from ._app import NoDisplayError
 
     config, opts = validate(args)
     if opts["headless"]:
-        enable_compile_cache()  # the window enables it itself, after checking the display
+        enable_compilation_cache()  # the window enables it itself, after checking the display
     opts["vsync"] = not args.no_vsync
     try:
         d = run(config, **opts)

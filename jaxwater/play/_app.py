@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import write_json
+from ..fit._cache import enable_compilation_cache
 from ._core import KeyScript
 from ._game import Game, PlayConfig, save_png
 
@@ -50,33 +51,6 @@ def make_physics(config: PlayConfig):
     from ._physics import ScenePhysics
 
     return ScenePhysics(config.preset, config.spring, config.damping)
-
-
-def enable_compile_cache() -> str | None:
-    """Keep compiled physics on disk between launches (JAX's persistent compilation cache).
-
-    The scene step takes tens of seconds to compile on a small CPU; with the cache a second
-    `jaxwater play` starts in a few seconds. The folder is the one the fits use
-    (`jaxwater.fit._cache.default_cache_dir`): $JAXWATER_CACHE (``off`` disables it), else
-    $XDG_CACHE_HOME/jaxwater/jax, else ~/.cache/jaxwater/jax. A cache the user set up for
-    JAX (``JAX_COMPILATION_CACHE_DIR``) is left alone. Returns the folder or None.
-    """
-    import jax
-
-    from jaxwater.fit._cache import cache_disabled, default_cache_dir
-
-    if os.environ.get("JAX_COMPILATION_CACHE_DIR") or jax.config.jax_compilation_cache_dir:
-        return jax.config.jax_compilation_cache_dir
-    if cache_disabled():
-        return None
-    where = str(default_cache_dir())
-    try:
-        os.makedirs(where, exist_ok=True)
-    except OSError:
-        return None  # read-only home: compile every launch, as without a cache
-    jax.config.update("jax_compilation_cache_dir", where)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    return where
 
 
 @functools.lru_cache(maxsize=16)
@@ -210,7 +184,7 @@ def run_window(
         raise NoDisplayError(
             f"no display: cannot connect to DISPLAY={os.environ.get('DISPLAY')!r} ({e}); {HEADLESS_HINT}"
         ) from None
-    cache = enable_compile_cache()
+    cache = enable_compilation_cache()
     log(
         "jaxwater play: compiling the physics"
         + (f" (kept in {cache} for the next launch)" if cache else "")

@@ -11,13 +11,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..scene import MOVE_KEYS, key_move
+
 __all__ = [
     "ACTIONS",
     "DAMPING_RANGE",
     "MOVE_KEYS",
     "SPRING_RANGE",
-    "Controls",
     "FixedStepClock",
+    "HeldKeys",
     "KeyScript",
     "clamp_param",
     "parse_keys",
@@ -26,23 +28,12 @@ __all__ = [
 ]
 
 # Live-tunable ranges. Both keep the update stable at dt = 0.02 s (damping * dt < 1 and
-# dt * sqrt(spring) < 2, see DESIGN.md), with margin, so a keypress can never blow it up.
+# dt * sqrt(spring) < 2, docs/architecture.md), with margin, so a keypress can never blow it up.
 SPRING_RANGE = (0.5, 1000.0)  # 1/s^2
 DAMPING_RANGE = (0.0, 45.0)  # 1/s
 SPRING_STEP = 2.0  # per press of ] or [
 DAMPING_STEP = 0.5  # per press of = or -
 
-# Held keys that move the player: name -> (right, forward) on the screen.
-MOVE_KEYS: dict[str, tuple[float, float]] = {
-    "d": (1.0, 0.0),
-    "right": (1.0, 0.0),
-    "a": (-1.0, 0.0),
-    "left": (-1.0, 0.0),
-    "w": (0.0, 1.0),
-    "up": (0.0, 1.0),
-    "s": (0.0, -1.0),
-    "down": (0.0, -1.0),
-}
 # Keys that act once per press.
 ACTIONS: dict[str, str] = {
     "space": "drop",
@@ -124,8 +115,10 @@ class FixedStepClock:
 
 
 @dataclass
-class Controls:
-    """Which keys are held, and the player's move direction they give.
+class HeldKeys:
+    """Which keys are held, and the player's move direction they give (what becomes the
+    ``move`` of `jaxwater.scene.advance`; not `jaxwater.scene.Controls`, a scripted run's
+    per-step controls).
 
     ``move(forward_xz)`` maps the held keys to a world (x, z) direction: W/up goes along the
     camera's forward direction projected on the water, D/right to its right, so the keys
@@ -145,18 +138,7 @@ class Controls:
 
     def move(self, forward_xz=(0.0, -1.0)) -> np.ndarray:
         """The (2,) world (x, z) direction of the held keys, unit length or zero."""
-        right, fwd = 0.0, 0.0
-        for k in self.held:
-            if k in MOVE_KEYS:
-                r, f = MOVE_KEYS[k]
-                right, fwd = right + r, fwd + f
-        fx, fz = float(forward_xz[0]), float(forward_xz[1])
-        norm = math.hypot(fx, fz)
-        fx, fz = (0.0, -1.0) if norm < 1e-9 else (fx / norm, fz / norm)
-        # right of forward (fx, fz) seen from above (y up) is (-fz, fx).
-        v = np.array([fwd * fx - right * fz, fwd * fz + right * fx])
-        n = float(np.hypot(*v))
-        return v / n if n > 1e-9 else np.zeros(2)
+        return key_move(self.held, forward_xz)
 
 
 @dataclass(frozen=True)

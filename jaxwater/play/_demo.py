@@ -22,13 +22,14 @@ def demo(out_dir: Path) -> None:
     from PIL import Image
 
     from .._io import atomic_path
-    from ._app import enable_compile_cache, run_headless
+    from ..fit._cache import enable_compilation_cache
+    from ._app import run_headless
     from ._core import parse_keys
     from ._game import PlayConfig
 
     out_dir = Path(out_dir)
     rec = out_dir / "play"
-    cache = enable_compile_cache()
+    cache = enable_compilation_cache()
     config = PlayConfig(width=640, height=360, shots=rec, render_scale=1.0)
     t0 = time.perf_counter()
     d = run_headless(config, 60, rec, script=parse_keys(KEYS), fps=25.0)

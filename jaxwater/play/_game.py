@@ -23,8 +23,8 @@ from ._core import (
     DAMPING_STEP,
     MOVE_KEYS,
     SPRING_STEP,
-    Controls,
     FixedStepClock,
+    HeldKeys,
     clamp_param,
     ray_plane,
     screen_ray,
@@ -61,9 +61,9 @@ def save_png(path: Path, rgb: np.ndarray) -> Path:
 
 
 def _traces() -> int:
-    from . import _physics
+    from .. import scene
 
-    return _physics.TRACES
+    return scene._ADVANCE_TRACES  # compilations of the scene's advance
 
 
 class Game:
@@ -83,7 +83,7 @@ class Game:
         self.spring = float(config.spring)
         self.damping = float(config.damping)
         self.clock = FixedStepClock(physics.dt, config.max_steps)
-        self.controls = Controls()
+        self.controls = HeldKeys()
         self.rng = np.random.default_rng(config.seed)
         self.click_pixel: tuple[float, float] | None = None
         self.click_point: np.ndarray | None = None

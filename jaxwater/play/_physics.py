@@ -1,16 +1,13 @@
 """Physics behind `jaxwater play`: the paper's scene (`jaxwater.scene`) behind a small adapter.
 
 Part of `jaxwater.play`. The game loop calls `ScenePhysics.advance` once per frame with the
-whole steps its clock allows; spring, damping and the wave term's speed (V toggles it, issue
-22) change by swapping pytree leaves, so neither a keypress nor a different step count
-recompiles anything.
+whole steps its clock allows, which runs `jaxwater.scene.advance`; spring, damping and the
+wave term's speed (V toggles it) change by swapping pytree leaves, so neither a keypress nor
+a different step count recompiles anything (`jaxwater.scene._ADVANCE_TRACES` counts).
 """
 
 from __future__ import annotations
 
-import functools
-
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -22,75 +19,16 @@ __all__ = ["PRESET_BODIES", "ScenePhysics"]
 PRESET_BODIES = {"paper-pool": "small", "paper-pool-large": "large", "paper-pool-both": "both"}
 N_DROP_SLOTS = 6  # pre-allocated, inactive bodies that space drops into the pool
 POOL_DEPTH = 3.7  # the paper pool's floor below the water: waves run at sqrt(g depth) with V
-TRACES = 0  # how often `_advance_scene` was traced: once per ScenePhysics, whatever n or params
 
 
-class _Static:
-    """The non-array part of a scene as a jit static argument, hashed by identity: jit
-    then never hashes or compares the scene's structure per call (eqx.filter_jit did, about
-    1 ms a frame; see ScenePhysics.advance)."""
-
-    def __init__(self, value):
-        self.value = value
-
-    def __hash__(self) -> int:
-        return id(self)
-
-    def __eq__(self, other) -> bool:
-        return self is other
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def _advance_jit(static: _Static, dynamic, state, move, cp, cf, n):
-    scene = eqx.combine(dynamic, static.value)
-    state = _advance_scene(scene, state, move, cp, cf, n)
-    return state, _frame_data(scene, state)
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def _frame_jit(static: _Static, dynamic, state):
-    return _frame_data(eqx.combine(dynamic, static.value), state)
-
-
-def _frame_data(scene, state):
+@jax.jit
+def _frame_data(rest, state):
     """What a frame reads from the physics, as one float32 array (one device-to-host copy):
     the (V, 3) vertices rest + displacement, then per body position (3), orientation (4),
     velocity (3) and active (1), then t. `ScenePhysics._unpack` splits it."""
     b = state.bodies
-    parts = (
-        scene.mesh.rest + state.water.displacement,
-        b.position,
-        b.orientation,
-        b.velocity,
-        b.active,
-        state.t,
-    )
-    return jnp.concatenate([jnp.ravel(x).astype(jnp.float32) for x in parts])
-
-
-def _advance_scene(scene, state, move, cp, cf, n):
-    """n scene steps in one compiled call; n is traced, so one compilation serves every n.
-
-    (`jaxwater.scene.advance` compiles once per static n_steps; a scene step takes tens of
-    seconds to compile on a small CPU, so play keeps a single executable with a dynamic trip
-    count.) The in-jit parameter checks of `scene.advance` are left out: play checks spring
-    and damping in Python (the CLI ranges, `clamp_param`), and without their host callback
-    the executable can be kept in JAX's persistent compilation cache between launches.
-    """
-    from jaxwater import _pipeline
-    from jaxwater import scene as S
-    from jaxwater._water import _rest_rows, _to_rows
-
-    global TRACES
-    TRACES += 1  # runs only while JAX traces (compiles) this function, never per call
-    rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
-
-    def body(_, carry):
-        carry, _, _ = _pipeline.step(scene, rest, carry, (move, cp, cf))
-        return carry
-
-    carry = jax.lax.fori_loop(0, n, body, (_to_rows(state.water), state.bodies, state.t))
-    return S._to_scene_state(*carry)
+    parts = (rest + state.water.displacement, b.position, b.orientation, b.velocity, b.active)
+    return jnp.concatenate([jnp.ravel(x).astype(jnp.float32) for x in (*parts, state.t)])
 
 
 class ScenePhysics:
@@ -126,16 +64,7 @@ class ScenePhysics:
         self.player = int(self.scene.player)
         self.drop_slots = list(range(self.scene.n_bodies - drop_slots, self.scene.n_bodies))
         self._body_consts = None
-        self._split()
         self.reset()
-
-    def _split(self) -> None:
-        # The scene's arrays go to the compiled advance as arguments; the rest is static.
-        dynamic, static = eqx.partition(self.scene, eqx.is_array)
-        dynamic = jax.tree.map(jnp.asarray, dynamic)  # NumPy leaves on the device once
-        if getattr(self, "_static", None) is None or not eqx.tree_equal(static, self._static.value):
-            self._static = _Static(static)
-        self._dynamic = dynamic
 
     @property
     def params(self):
@@ -159,9 +88,8 @@ class ScenePhysics:
         self.scene = self.scene.replace(params=params)
 
     def set_params(self, spring: float, damping: float) -> None:
-        # Same pytree structure, new leaves: the compiled advance is reused (no recompile).
+        # Same pytree structure, new leaves: `scene.advance` reuses its executable.
         self._set_water(spring, damping)
-        self._split()
 
     def set_waves(self, on: bool) -> None:
         """Switch the wave term (c = sqrt(g * 3.7)) on or off; no recompile."""
@@ -181,24 +109,14 @@ class ScenePhysics:
         return True
 
     def advance(self, move, n: int, click_point=None, click_force: float = 0.0) -> None:
-        if n <= 0:
-            return
-        ft = self.mesh.rest.dtype
-        cp = np.zeros(3, ft) if click_point is None else np.asarray(click_point, ft)
-        cf = np.asarray(0.0 if click_point is None else click_force, ft)
-        self.state, data = _advance_jit(
-            self._static,
-            self._dynamic,
-            self.state,
-            np.asarray(move, ft),
-            cp,
-            cf,
-            np.asarray(int(n), np.int32),
-        )
-        self._unpack(data)
+        """n whole steps of the scene (`jaxwater.scene.advance`), then the frame's arrays."""
+        if n > 0:
+            cf = 0.0 if click_point is None else click_force
+            self.state = self._S.advance(self.scene, self.state, move, n, click_point, cf)
+            self._refresh()
 
     def _refresh(self) -> None:
-        self._unpack(_frame_jit(self._static, self._dynamic, self.state))
+        self._unpack(_frame_data(self.mesh.rest, self.state))
 
     def _unpack(self, data) -> None:
         # One host copy per physics update; every reader this frame shares it.
