@@ -402,8 +402,10 @@ def test_one_cache_folder_for_play_and_fit(tmp_path, monkeypatch, cache_restored
     jax.config.update("jax_compilation_cache_dir", None)
     monkeypatch.setenv("JAXWATER_CACHE", str(tmp_path / "one"))
     assert _cache.default_cache_dir() == tmp_path / "one"
-    assert _app.enable_compile_cache() == str(tmp_path / "one")
-    jax.config.update("jax_compilation_cache_dir", None)
+    assert _app.enable_compilation_cache is _cache.enable_compilation_cache  # one definition
+    assert _cache.enable_compilation_cache() == tmp_path / "one"
+    # a cache already set up (by the user for JAX, or an earlier call) is kept
+    monkeypatch.setenv("JAXWATER_CACHE", str(tmp_path / "two"))
     assert _cache.enable_compilation_cache() == tmp_path / "one"
     # the older name still works where the new one is not set
     monkeypatch.delenv("JAXWATER_CACHE")
@@ -413,7 +415,6 @@ def test_one_cache_folder_for_play_and_fit(tmp_path, monkeypatch, cache_restored
     jax.config.update("jax_compilation_cache_dir", None)
     monkeypatch.setenv("JAXWATER_CACHE", "off")
     assert _cache.enable_compilation_cache() is None
-    assert _app.enable_compile_cache() is None
     assert jax.config.jax_compilation_cache_dir is None
     # an explicit path is the caller's choice, off or not
     assert _cache.enable_compilation_cache(tmp_path / "x") == tmp_path / "x"

@@ -29,7 +29,13 @@ _MODULES = {
     "_looks": ("looks_folder",),
     "_plot": ("landscape", "plot_curve", "plot_landscape", "plot_result"),
     "_result": ("FitResult", "save_result"),
-    "_settling": ("KINDS", "SettlingTest", "depth_under_body", "probe_curve", "probe_curve_np"),
+    "_settling": (
+        "TEST_KINDS",
+        "SettlingTest",
+        "depth_under_body",
+        "probe_curve",
+        "probe_curve_np",
+    ),
     "_solve": ("fit", "fit_batch"),
     "_targets": ("PARAMS", "TOLERANCES", "Target", "load_curve", "load_target", "target_from_dict"),
     "_waves": ("fit_surface",),
@@ -44,7 +50,7 @@ if TYPE_CHECKING:  # static tools see the real names (re-exported through __all_
     from ._looks import looks_folder  # noqa: F401
     from ._plot import landscape, plot_curve, plot_landscape, plot_result  # noqa: F401
     from ._result import FitResult, save_result  # noqa: F401
-    from ._settling import KINDS, SettlingTest, depth_under_body, probe_curve, probe_curve_np  # noqa: F401
+    from ._settling import TEST_KINDS, SettlingTest, depth_under_body, probe_curve, probe_curve_np  # noqa: F401
     from ._solve import fit, fit_batch  # noqa: F401
     from ._targets import PARAMS, TOLERANCES, Target, load_curve, load_target, target_from_dict  # noqa: F401
     from ._waves import fit_surface  # noqa: F401

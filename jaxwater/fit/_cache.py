@@ -1,6 +1,6 @@
-"""JAX's persistent compilation cache, for the CLI, the notebooks and `jaxwater play`.
+"""JAX's persistent compilation cache, for the fits, the notebooks and `jaxwater play`.
 
-Part of `jaxwater.fit`. A fit compiles a few programs (the solver, the coarse scan of the box,
+Part of `jaxwater.fit`; the one place that turns the cache on (play imports it from here). A fit compiles a few programs (the solver, the coarse scan of the box,
 the fresh-rollout check) that take seconds each; with the cache on, a later process finds
 their compiled code on disk instead of compiling again. It still traces them (Python), which
 JAX's cache cannot skip. Everything here goes through `jax.config`.
@@ -37,19 +37,29 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | No
 
     Args:
         path: the cache folder; default `default_cache_dir()` (per user). Without a path,
-            ``JAXWATER_CACHE=off`` leaves the cache off and returns None.
+            ``JAXWATER_CACHE=off`` leaves the cache off and returns None, and a cache already
+            set up (``JAX_COMPILATION_CACHE_DIR``, or an earlier call) is kept as it is.
 
     Returns:
-        The folder used (None when turned off). Calling again with another path moves the
-        cache there.
+        The folder used (None when turned off, or when the default folder cannot be made, as
+        in a read-only home: then every process compiles, as without a cache). Calling again
+        with another path moves the cache there.
     """
     import jax
     from jax.experimental.compilation_cache import compilation_cache
 
-    if path is None and cache_disabled():
-        return None
+    if path is None:
+        if os.environ.get("JAX_COMPILATION_CACHE_DIR") or jax.config.jax_compilation_cache_dir:
+            return Path(jax.config.jax_compilation_cache_dir)
+        if cache_disabled():
+            return None
     folder = Path(path) if path is not None else default_cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        if path is not None:
+            raise
+        return None
     if jax.config.jax_compilation_cache_dir != str(folder):
         # JAX opens its cache once, at the first compile after a folder is set; forget the
         # open one so that the next compile opens this folder.

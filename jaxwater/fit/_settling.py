@@ -48,8 +48,8 @@ from .._water import (
 )
 
 __all__ = [
-    "KINDS",
     "SHAPES",
+    "TEST_KINDS",
     "TEST_PUSHES",
     "SettlingTest",
     "depth_under_body",
@@ -57,7 +57,7 @@ __all__ = [
     "probe_curve_np",
 ]
 
-KINDS = ("landing", "release", "impact", "pool")
+TEST_KINDS = ("landing", "release", "impact", "pool")
 TEST_PUSHES = ("recast", "fixed")  # how a settling test places its push (the first: default)
 SHAPES = ("sphere", "capsule")  # a pool test's body
 # The paper's bodies: the small sphere (radius 0.5) and the large capsule (Unity scale 3).
@@ -101,7 +101,11 @@ class SettlingTest(eqx.Module):
     height: float = eqx.field(static=True, default=0.5)
 
     def __post_init__(self):
-        for name, allowed in (("kind", KINDS), ("push", TEST_PUSHES + (None,)), ("shape", SHAPES)):
+        for name, allowed in (
+            ("kind", TEST_KINDS),
+            ("push", TEST_PUSHES + (None,)),
+            ("shape", SHAPES),
+        ):
             if getattr(self, name) not in allowed:
                 names = ", ".join(a for a in allowed if a)
                 raise ValueError(f"test {name} must be one of {names}; got {getattr(self, name)!r}")
