@@ -2,8 +2,8 @@
 and the XLA kernels each scene step launches.
 
 The scene step is pure JAX (`jaxwater._pipeline`): `simulate` runs it as a `lax.scan`.
-Everything in one run (ratios hold on a shared, noisy machine); medians of repeats. Target
-(issue 18): the paper pool with 3 bodies at >= 10,000 steps/s on 2 cores in float32 (200x
+Everything in one run (ratios hold on a shared, noisy machine); medians of repeats. Target:
+the paper pool with 3 bodies at >= 10,000 steps/s on 2 cores in float32 (200x
 real time at 50 Hz). Run: python benchmarks/bench_bodies.py  (or python benchmarks/run.py).
 """
 

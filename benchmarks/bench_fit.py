@@ -15,10 +15,18 @@ the same start and box.
 Times per fit after compile (medians), compile time, and a second process's start-to-first-
 fit time with JAX's persistent compilation cache on (`jaxwater.fit.enable_compilation_cache`).
 Run: python benchmarks/bench_fit.py  (or python benchmarks/run.py).
+
+``python benchmarks/bench_fit.py --baseline DIR`` instead times the same metric fit with the
+jaxwater of another source tree (say ``git worktree add DIR <commit>``) and with this one, in
+fresh processes alternating between the two trees, each tree with a persistent cache folder of
+its own filled by one process first: a fit after compile (median of 3 in each process), and a
+fresh process's start (import + cache on) and first fit with that cache warm.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -194,7 +202,95 @@ def bench_second_process():
     return out
 
 
+# One process of the before / after: the jaxwater it imports is that of PYTHONPATH.
+_TREE_CHILD = textwrap.dedent(
+    """
+    import json, statistics, sys, time
+    t_start = float(sys.argv[2])
+    import jaxwater.fit as jf
+    jf.enable_compilation_cache(sys.argv[1])
+    t_import = time.time()
+    tg = jf.target_from_dict({
+        "test": {"kind": "landing", "mass": 2.0, "duration": 6.0},
+        "target": {"overshoot": 0.1, "settling_time": 1.5},
+        "free": {"spring": [5.0, 100.0], "damping": [0.5, 30.0]},
+    })
+    r = jf.fit(tg, progress=False)
+    t_fit = time.time()
+    again = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jf.fit(tg, progress=False)
+        again.append(time.perf_counter() - t0)
+    print(json.dumps([jf.__file__, t_import - t_start, t_fit - t_import,
+                      statistics.median(again), bool(r.success), r.params]))
+    """
+)
+
+
+def before_after(baseline, rounds: int = 3):
+    """{tree: [(import s, first fit s, fit after compile s, success, params), ...]} for the
+    baseline tree and this one, fresh processes alternating, each tree's cache filled first."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    trees = {"before": Path(baseline).resolve(), "after": root}
+    out = {k: [] for k in trees}
+    with tempfile.TemporaryDirectory() as tmp:
+
+        def run(name):
+            cache = os.path.join(tmp, name)
+            env = {**os.environ, "PYTHONPATH": str(trees[name])}
+            p = subprocess.run(
+                [sys.executable, "-c", _TREE_CHILD, cache, repr(time.time())],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+                cwd=tmp,
+            )
+            path, *row = json.loads(p.stdout.strip().splitlines()[-1])
+            assert Path(path).resolve().is_relative_to(trees[name]), (path, trees[name])
+            return row
+
+        for name in trees:
+            run(name)  # fills this tree's cache
+        for i in range(rounds):
+            for name in list(trees) if i % 2 == 0 else list(trees)[::-1]:
+                out[name].append(run(name))
+    return out
+
+
+def print_before_after(res) -> None:
+    print("\n### A fresh process's fit, persistent cache warm: baseline tree against this one\n")
+    print(
+        "| tree | import + cache on (s) | first fit (s) | start to first fit (s) | "
+        "fit after compile (s) | reached | spring | damping |"
+    )
+    print("|---|---:|---:|---:|---:|---|---:|---:|")
+    med = {}
+    for name, rows in res.items():
+        imp, first, warm = (statistics.median(r[i] for r in rows) for i in range(3))
+        med[name] = (imp + first, warm)
+        p = rows[-1][4]
+        print(
+            f"| {name} | {imp:.2f} | {first:.2f} | {imp + first:.2f} | {warm:.3f} | "
+            f"{all(r[3] for r in rows)} | {p['spring']:.4f} | {p['damping']:.4f} |"
+        )
+    (s0, w0), (s1, w1) = med["before"], med["after"]
+    print(
+        f"\nthis tree: start to first fit {s1 / s0:.2f}x, fit after compile {w1 / w0:.2f}x the"
+        " baseline's (medians of the same run)"
+    )
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", help="a source tree of jaxwater to compare (only that)")
+    args, _ = parser.parse_known_args()  # run.py passes benchmark names
+    if args.baseline:
+        print_before_after(before_after(args.baseline))
+        return
     t, y = _target_curve()
     jx_fit, jx_compile, jx_p, jx_steps = bench_optimistix(y, fused=False)
     fu_fit, fu_compile, fu_p, fu_steps = bench_optimistix(y, fused=True, tolerances=(1e-5, 1e-6))

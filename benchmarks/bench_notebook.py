@@ -1,4 +1,4 @@
-"""Benchmark: the live pool of tutorial 08 as the page sees it (issue 20).
+"""Benchmark: the live pool of tutorial 08 as the page sees it.
 
 Owned by the tutorials work. Starts JupyterLab and Debian's chromium (headless) as the
 browser test does, runs notebook 08 at smoke size, and measures at the page, from the

@@ -1,4 +1,4 @@
-"""Benchmark: frames per second of `jaxwater play` in a real window under Xvfb (issue 7).
+"""Benchmark: frames per second of `jaxwater play` in a real window under Xvfb.
 
 Owned by the play helper. Runs the real command (``jaxwater play --no-vsync``) on a private
 Xvfb display with a scripted key sequence (the player drives around, bodies drop) for a fixed

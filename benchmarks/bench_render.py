@@ -199,7 +199,7 @@ def _before_after(baseline: Path, rounds: int = 6, n: int = 15, blocks: int = 3)
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", type=Path, help="a source tree of jaxwater to compare")
-    args = parser.parse_args()
+    args, _ = parser.parse_known_args()  # run.py passes benchmark names
     from _timing import Steal
 
     v, bodies, t0, mesh = _pool_frame()

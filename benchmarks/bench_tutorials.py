@@ -2,7 +2,7 @@
 into the physics (`scene.advance`, steps_per_frame steps) and the render + GL-thread hop, and
 the JPEG encoding jupyter-rfb does before sending a frame. Figures, not pass/fail.
 
-Owned by the tutorials work (issue 6). Run: ``python benchmarks/bench_tutorials.py``.
+Run: ``python benchmarks/bench_tutorials.py``.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Water solver speed: jaxwater.rollout vs the plain NumPy rule, and vs memory bandwidth;
-and the wave term's cost (issue 22: at most 30 % over c = 0 at 256^2 with K = 4).
+and the wave term's cost (at most 30 % over c = 0 at 256^2 with K = 4).
 
 Everything in one run, so the ratios hold even on a shared, noisy machine. Medians of
 repeats. Run: python benchmarks/bench_water.py  (or python benchmarks/run.py for all).

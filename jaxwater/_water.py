@@ -1,6 +1,6 @@
 """The water solver: WaterParams, WaterState, Pushes, step, rollout (Eq. 1, springs, damping).
 
-Physics module (no rendering imports). `step` is exactly the rule of DESIGN.md, in order:
+Physics module (no rendering imports). `step` is exactly the rule of docs/architecture.md, in order:
 Eq. 1 pushes add velocity along (vertex - offset point), then the wave term (below), then
 the spring pulls back, then damping scales the velocity, then the displacement moves
 (semi-implicit Euler).
@@ -487,7 +487,7 @@ def _check_state(mesh: Mesh, state: WaterState) -> None:
 
 
 def step(params: WaterParams, mesh: Mesh, state: WaterState, pushes: Pushes) -> WaterState:
-    """One step of the water, exactly the DESIGN.md rule (pure; jit, vmap and grad work).
+    """One step of the water, exactly the rule of docs/architecture.md (pure; jit, vmap and grad work).
 
     With ``params.wave_speed`` > 0, plus the wave term after the pushes (module docstring).
 

@@ -1,7 +1,8 @@
 """Plain NumPy implementations of the rules, for tests and benchmarks (no JAX).
 
 These are the independent references the JAX solver is checked against: the obvious,
-vectorised-over-vertices code a user would write from DESIGN.md, in the (V, 3) layout.
+vectorised-over-vertices code a user would write from the step rule in docs/architecture.md,
+in the (V, 3) layout.
 Nothing in the package runs them as its physics.
 """
 
@@ -54,7 +55,7 @@ def water_step(
     spacing=None,
     walls="reflecting",
 ):
-    """One DESIGN.md step. rest, u, v: (V, 3); points, normals: (K, 3); forces: (K,).
+    """One water step (docs/architecture.md). rest, u, v: (V, 3); points, normals: (K, 3); forces: (K,).
 
     With wave_speed > 0 the wave term (`wave_term`, on the grid of ``shape`` and ``spacing``)
     comes after the pushes and before the spring. Returns the new (u, v); the inputs are not

@@ -1,4 +1,4 @@
-"""JupyterLab + Debian's chromium for the browser test and its benchmark (issues 6 and 20).
+"""JupyterLab + Debian's chromium for the browser test and its benchmark.
 
 Owned by the tutorials work. `jupyter_lab` starts a JupyterLab server on 127.0.0.1 with a
 token over a copy of some notebooks (the browser saves; the originals stay untouched) and

@@ -1,4 +1,4 @@
-"""Rigid bodies on the water (issue 3): closed-form sag, bounce, momentum, waves, leaving the
+"""Rigid bodies on the water: closed-form sag, bounce, momentum, waves, leaving the
 pool, buoyancy and the sink rule, gradients, and every bad-input check.
 
 Scenes are built so that many tests share one compiled `simulate` (same structure, different

@@ -6,8 +6,7 @@ out-of-range one is refused and snaps back, with a message), code moves the slid
 pyvista view draws a canvas, and after a page reload the pool is back or the page says how
 to get it back.
 
-Owned by the tutorials work (issues 6 and 20). Screenshots go to the test's tmp dir
-(``screenshots/``). Speed is measured properly in ``benchmarks/bench_notebook.py``; here the
+Screenshots go to the test's tmp dir (``screenshots/``). Speed is measured properly in ``benchmarks/bench_notebook.py``; here the
 figures are printed and held only to floors a loaded machine still meets.
 """
 

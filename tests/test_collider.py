@@ -1,4 +1,4 @@
-"""The collider's exact downward ray cast against the brute-force oracle (issue 18, item 1).
+"""The collider's exact downward ray cast against the brute-force oracle.
 
 `jaxwater._collider.raycast_down` searches a window of cells around each ray; the oracle
 `jaxwater.reference.raycast_down` (itself tested against closed forms in

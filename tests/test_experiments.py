@@ -1,4 +1,4 @@
-"""The paper's six experiments (issue 3): they run, the table is deterministic, and the
+"""The paper's six experiments: they run, the table is deterministic, and the
 numbers show what the rule predicts (spring 40 sags half as deep as spring 20)."""
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Tutorial 08 at full size (``JAXWATER_SMOKE=0``): the size a learner runs, where the smoke
-size once hid a player driven out of the pool (issue 20). Executes every cell in a real
+size once hid a player driven out of the pool. Executes every cell in a real
 ipykernel; the notebook's own asserts check that the player stays on the water.
 
-Owned by the tutorials work. The executed copy goes to the test's tmp dir.
+The executed copy goes to the test's tmp dir.
 """
 
 from __future__ import annotations

@@ -2,8 +2,7 @@
 smoke size, with the static pyvista backend; any cell error fails. Also: notebooks are
 committed without outputs, each has an exercise and is listed in tutorials/README.md.
 
-Owned by the tutorials work (issue 6). The executed copies and every image they display are
-written to the test's tmp dir (``executed/``) so a person can look at them.
+The executed copies and every image they display are written to the test's tmp dir (``executed/``) so a person can look at them.
 """
 
 from __future__ import annotations

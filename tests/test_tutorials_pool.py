@@ -1,8 +1,7 @@
 """`jaxwater.notebook`: the smoke/backend switches and `PoolWidget` driven in-process (keys,
 clicks, sliders, refusals, callbacks from another thread, survival of a pyvista render).
 
-Owned by the tutorials work (issue 6). The browser test (test_browser_tutorials.py) drives
-the same widget through JupyterLab; these check its logic with real numbers, faster.
+The browser test (test_browser_tutorials.py) drives the same widget through JupyterLab; these check its logic with real numbers, faster.
 """
 
 from __future__ import annotations

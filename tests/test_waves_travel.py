@@ -1,4 +1,4 @@
-"""The wave term (issue 22): c = 0 is the paper's rule bit for bit, the NumPy twin, the
+"""The wave term: c = 0 is the paper's rule bit for bit, the NumPy twin, the
 stability limit, a ring that runs at c, energy, and gradients with respect to c."""
 
 from __future__ import annotations
