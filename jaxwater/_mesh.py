@@ -77,6 +77,12 @@ class Mesh(eqx.Module):
         return self.vertex_index(ix, iz)
 
 
+MAX_VERTICES = 50_000_000
+# Bytes per vertex a grid needs while it is built and first stepped (NumPy's float64 build
+# arrays, the mesh, a state and a rollout's rows): measured about 220 (a 2001 x 2001 grid).
+BYTES_PER_VERTEX = 256
+
+
 def _check_positive_finite(name: str, value: float, allowed: str = "> 0") -> float:
     """``value`` as a float, or a TypeError/ValueError naming ``name`` and the allowed range."""
     try:
@@ -111,10 +117,25 @@ def grid_mesh(size: tuple[float, float] = (15.0, 20.0), spacing: float = 0.5) ->
     for name, s in (("size[0]", sx), ("size[1]", sz)):
         if s < spacing * (1 - 1e-9):
             raise ValueError(f"{name} must be at least one cell (>= spacing = {spacing}); got {s}")
-    nx = int(math.floor(sx / spacing + 1e-9)) + 1
-    nz = int(math.floor(sz / spacing + 1e-9)) + 1
-    if nx * nz > 50_000_000:
-        raise ValueError(f"size / spacing gives {nx} x {nz} vertices; at most 5e7 are allowed")
+    cells = (sx / spacing, sz / spacing)  # may be inf: size 1e300 at spacing 1e-300
+    if not all(c < MAX_VERTICES for c in cells):
+        raise ValueError(
+            f"size / spacing gives {cells[0]:.3g} x {cells[1]:.3g} cells; at most "
+            f"{MAX_VERTICES:.0e} vertices are allowed (spacing={spacing!r}, size={size!r})"
+        )
+    nx = int(math.floor(cells[0] + 1e-9)) + 1
+    nz = int(math.floor(cells[1] + 1e-9)) + 1
+    if nx * nz > MAX_VERTICES:
+        raise ValueError(
+            f"size / spacing gives {nx} x {nz} vertices; at most {MAX_VERTICES:.0e} are allowed"
+        )
+    from ._checks import check_memory
+
+    check_memory(
+        nx * nz * BYTES_PER_VERTEX,
+        f"grid_mesh(size={size!r}, spacing={spacing!r}) ({nx} x {nz} vertices)",
+        "choose a larger spacing or a smaller size",
+    )
     x0 = -0.5 * (nx - 1) * spacing
     z0 = -0.5 * (nz - 1) * spacing
     ix, iz = np.meshgrid(np.arange(nx), np.arange(nz), indexing="ij")

@@ -43,6 +43,7 @@ import numpy as np
 from jax import lax
 from jaxtyping import Array, Float, Int
 
+from . import _checks
 from ._mesh import Mesh, float_dtype
 
 __all__ = [
@@ -88,46 +89,86 @@ def largest_stable_dt(
     return min(limits) if limits else math.inf
 
 
+_RULES = (  # name, unit, the allowed range (for the message), test on float64 values
+    ("spring", "per second squared", "finite and > 0", lambda x: np.isfinite(x) & (x > 0)),
+    ("damping", "per second", "finite and >= 0", lambda x: np.isfinite(x) & (x >= 0)),
+    ("force_offset", "world units", "finite", np.isfinite),
+    ("dt", "seconds", "finite and > 0", lambda x: np.isfinite(x) & (x > 0)),
+    (
+        "wave_speed",
+        "world units per second",
+        "finite and >= 0",
+        lambda x: np.isfinite(x) & (x >= 0),
+    ),
+)
+
+
 def _check_params_concrete(spring, damping, force_offset, dt, wave_speed=0.0, spacing=None) -> None:
-    s, c, o, h, w = (
-        float(np.asarray(v)) if np.ndim(v) == 0 else None
-        for v in (spring, damping, force_offset, dt, wave_speed)
-    )
-    if w is not None and not (math.isfinite(w) and w >= 0):
-        raise ValueError(f"wave_speed must be finite and >= 0 (world units per second); got {w}")
-    if s is not None and not (math.isfinite(s) and s > 0):
-        raise ValueError(f"spring must be finite and > 0 (per second squared); got {s}")
-    if c is not None and not (math.isfinite(c) and c >= 0):
-        raise ValueError(f"damping must be finite and >= 0 (per second); got {c}")
-    if o is not None and not math.isfinite(o):
-        raise ValueError(f"force_offset must be finite (world units); got {o}")
-    if h is not None and not (math.isfinite(h) and h > 0):
-        raise ValueError(f"dt must be finite and > 0 (seconds); got {h}")
-    if None in (s, c, h):
-        return
-    if c * h >= 1.0:
+    """The parameter checks on concrete values (scalars or batches, elementwise), in the
+    dtype that runs: each value is checked after its cast to `float_dtype` (_checks.in_dtype),
+    so a value that overflows, underflows or turns subnormal there is refused by name."""
+    ft = float_dtype()
+    cast = []
+    for (name, unit, allowed, ok), v in zip(
+        _RULES, (spring, damping, force_offset, dt, wave_speed)
+    ):
+        try:
+            w = np.asarray(v, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(f"{name} must be a number ({unit}); got {v!r}") from None
+        good = ok(w)
+        if not np.all(good):
+            raise ValueError(f"{name} must be {allowed} ({unit}); got {_checks._first(w, ~good)}")
+        cast.append(_checks.in_dtype(name, w, ft, unit).astype(np.float64))
+    try:
+        s, c, _, h, w = np.broadcast_arrays(*cast)
+    except ValueError:
+        shapes = ", ".join(f"{n} {np.shape(x)}" for (n, *_), x in zip(_RULES, cast))
+        raise ValueError(f"WaterParams batches must broadcast together; got {shapes}") from None
+    if np.any(h < _checks.MIN_DT):
         raise ValueError(
-            f"damping * dt must be < 1 for a stable update; got damping={c:.6g} * dt={h:.6g} = {c * h:.4g}. "
-            f"The largest stable dt for spring={s:.6g}, damping={c:.6g} is {largest_stable_dt(s, c):.6g} s "
-            f"(exclusive)."
+            f"dt must be >= {_checks.MIN_DT:g} seconds (below it a step moves nothing in "
+            f"float32); got {_checks._first(h, h < _checks.MIN_DT)}"
         )
-    if h * math.sqrt(s) >= 2.0:
+    bad = c * h >= 1.0
+    if bad.any():
+        i = _at(bad)
         raise ValueError(
-            f"dt * sqrt(spring) must be < 2 for a stable update; got dt={h:.6g} * sqrt({s:.6g}) = "
-            f"{h * math.sqrt(s):.4g}. The largest stable dt for spring={s:.6g}, damping={c:.6g} is "
-            f"{largest_stable_dt(s, c):.6g} s (exclusive)."
+            f"damping * dt must be < 1 for a stable update; got damping={c[i]:.6g} * dt={h[i]:.6g}"
+            f" = {c[i] * h[i]:.4g}{_where(bad, i)}. The largest stable dt for spring={s[i]:.6g}, "
+            f"damping={c[i]:.6g} is {largest_stable_dt(s[i], c[i]):.6g} s (exclusive)."
         )
-    if not w or spacing is None:
+    bad = h * np.sqrt(s) >= 2.0
+    if bad.any():
+        i = _at(bad)
+        raise ValueError(
+            f"dt * sqrt(spring) must be < 2 for a stable update; got dt={h[i]:.6g} * "
+            f"sqrt({s[i]:.6g}) = {h[i] * math.sqrt(s[i]):.4g}{_where(bad, i)}. The largest stable "
+            f"dt for spring={s[i]:.6g}, damping={c[i]:.6g} is {largest_stable_dt(s[i], c[i]):.6g} s"
+            " (exclusive)."
+        )
+    if spacing is None or not np.any(w):
         return
-    courant = w * h / spacing
-    if h * math.sqrt(s + 8.0 * w * w / spacing**2) >= 2.0:
+    bad = h * np.sqrt(s + 8.0 * w * w / spacing**2) >= 2.0
+    if bad.any():
+        i = _at(bad)
+        courant = w[i] * h[i] / spacing
         raise ValueError(
             f"dt * sqrt(spring + 8 wave_speed^2 / spacing^2) must be < 2 for a stable update "
             f"(with no spring: the CFL limit wave_speed * dt / spacing < 1/sqrt(2) = 0.7071); "
-            f"got wave_speed={w:.6g} * dt={h:.6g} / spacing={spacing:.6g} = {courant:.4g}. The "
-            f"largest stable dt for spring={s:.6g}, damping={c:.6g}, wave_speed={w:.6g} on this "
-            f"mesh is {largest_stable_dt(s, c, w, spacing):.6g} s (exclusive)."
+            f"got wave_speed={w[i]:.6g} * dt={h[i]:.6g} / spacing={spacing:.6g} = {courant:.4g}"
+            f"{_where(bad, i)}. The largest stable dt for spring={s[i]:.6g}, damping={c[i]:.6g}, "
+            f"wave_speed={w[i]:.6g} on this mesh is "
+            f"{largest_stable_dt(s[i], c[i], w[i], spacing):.6g} s (exclusive)."
         )
+
+
+def _at(bad: np.ndarray) -> tuple:
+    return tuple(int(j) for j in np.argwhere(bad)[0]) if bad.ndim else ()
+
+
+def _where(bad: np.ndarray, i: tuple) -> str:
+    return f" (batch index {i if len(i) > 1 else i[0]})" if i else ""
 
 
 class WaterParams(eqx.Module):
@@ -322,6 +363,21 @@ class Pushes(eqx.Module):
         for name, a in (("points", points), ("normals", normals), ("forces", forces)):
             if _is_concrete(a) and not np.isfinite(np.asarray(a)).all():
                 raise ValueError(f"Pushes.{name} must be finite; got non-finite values")
+        if _is_concrete(forces) and forces.size:
+            big = np.abs(np.asarray(forces)) > _checks.MAX_PUSH_FORCE
+            if big.any():
+                raise ValueError(
+                    f"Pushes.forces must be at most {_checks.MAX_PUSH_FORCE:g} newtons in size; "
+                    f"got {_checks._first(np.asarray(forces), big)}"
+                )
+        if _is_concrete(normals) and normals.size:
+            length = np.linalg.norm(np.asarray(normals, np.float64), axis=-1)
+            off = np.abs(length - 1.0) > 1e-3
+            if off.any():
+                raise ValueError(
+                    "Pushes.normals must be unit vectors (the surface normal n_k of Eq. 1; the "
+                    f"offset point is c_k + offset * n_k); got length {_checks._first(length, off)}"
+                )
         self.points, self.normals, self.forces = points, normals, forces
 
     @classmethod
@@ -481,9 +537,17 @@ def _rest_rows(mesh: Mesh, dtype) -> _Rest:
 def _check_state(mesh: Mesh, state: WaterState) -> None:
     v = mesh.n_vertices
     for name in ("displacement", "velocity"):
-        shp = getattr(state, name).shape
+        a = getattr(state, name)
+        shp = a.shape
         if shp != (v, 3):
             raise ValueError(f"WaterState.{name} must be ({v}, 3) for this mesh; got {shp}")
+        if _is_concrete(a):
+            bad = ~np.isfinite(np.asarray(a))
+            if bad.any():
+                i = int(np.argwhere(bad)[0, 0])
+                raise ValueError(
+                    f"WaterState.{name} must be finite; vertex {i} is {np.asarray(a)[i].tolist()}"
+                )
 
 
 def step(params: WaterParams, mesh: Mesh, state: WaterState, pushes: Pushes) -> WaterState:
@@ -533,6 +597,8 @@ class probe(eqx.Module):
     axis: int = eqx.field(static=True, default=1)
 
     def __init__(self, indices, axis: int = 1):
+        if _is_concrete(indices):  # checked against the mesh again where it meets one (rollout)
+            indices = _checks.check_index("probe indices", indices, 2**31 - 1)
         self.indices = jnp.atleast_1d(jnp.asarray(indices, dtype=jnp.int32))
         if axis not in (0, 1, 2):
             raise ValueError(f"probe axis must be 0, 1 or 2; got {axis}")
@@ -595,6 +661,8 @@ def rollout(
         raise ValueError("n_steps is required for fixed pushes (an int >= 0)")
     if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 0:
         raise ValueError(f"n_steps must be an int >= 0; got {n_steps!r}")
+    if n_steps > _checks.MAX_STEPS:
+        raise ValueError(f"n_steps must be at most {_checks.MAX_STEPS:.0e}; got {n_steps!r}")
     if isinstance(every, bool) or not isinstance(every, int | np.integer) or every < 1:
         raise ValueError(f"every must be an int >= 1; got {every!r}")
     if n_steps % every:
@@ -613,8 +681,126 @@ def rollout(
     concrete_pushes = all(_is_concrete(a) for a in push_arrays)
     if concrete_pushes and not all(np.isfinite(np.asarray(a)).all() for a in push_arrays):
         raise ValueError("Pushes points, normals and forces must be finite")
+    if isinstance(record, probe) and _is_concrete(record.indices):
+        _checks.check_index("probe indices", np.asarray(record.indices), mesh.n_vertices)
+    n_steps, every = int(n_steps), int(every)
+    _check_record_memory(mesh, state, record, n_steps // every, n_steps)
     traced_checks = not (concrete and concrete_pushes)
-    return _rollout(params, mesh, state, pushes, int(n_steps), record, int(every), traced_checks)
+    if traced_checks or not _is_concrete(state.displacement) or not _is_concrete(state.velocity):
+        # inside the caller's jit, vmap or grad: one scan (no Python loop, no guard)
+        return _rollout(params, mesh, state, pushes, n_steps, record, every, traced_checks)
+    return _guarded_rollout(params, mesh, state, pushes, n_steps, record, every)
+
+
+def _check_record_memory(mesh: Mesh, state: WaterState, record, n_out: int, n_steps: int):
+    """Refuse up front a record that cannot fit in memory (it is returned whole)."""
+    item = np.dtype(state.displacement.dtype).itemsize
+    if isinstance(record, str):
+        per, what, fix = 6 * mesh.n_vertices, "record='state'", "record a probe"
+    elif isinstance(record, probe):
+        per, what, fix = int(record.indices.shape[0]), "record=probe(...)", "record fewer"
+    else:
+        return
+    _checks.check_memory(
+        float(n_out) * per * item,
+        f"rollout(..., {n_steps}, {what}, every={n_steps // max(n_out, 1)})",
+        f"{fix}, record every k-th step (every=k), or run fewer steps",
+    )
+
+
+# A concrete rollout runs in chunks of about this many vertex-steps (a few tenths of a second
+# on one CPU core), one compiled call each: between chunks Python sees Ctrl-C and the guard
+# checks that the state is finite. Chunks give the same numbers bit for bit (the same
+# compiled step; tests/test_guard.py) and cost a few per cent (benchmarks/bench_guard.py).
+_CHUNK_WORK = 2**25
+
+
+def _chunk_steps(n_vertices: int, every: int) -> int:
+    """Steps per chunk: a whole number of records, about _CHUNK_WORK vertex-steps."""
+    return max(every, _CHUNK_WORK // max(n_vertices, 1) // every * every)
+
+
+@eqx.filter_jit
+def _all_finite(state: WaterState):
+    return jnp.all(jnp.isfinite(state.displacement)) & jnp.all(jnp.isfinite(state.velocity))
+
+
+def _slice_pushes(pushes: Pushes, t0: int, t1: int) -> Pushes:
+    if not pushes.timed:
+        return pushes
+    out = object.__new__(Pushes)
+    for name in ("points", "normals", "forces"):
+        object.__setattr__(out, name, getattr(pushes, name)[t0:t1])
+    return out
+
+
+def _guarded_rollout(params, mesh, state, pushes, n_steps, record, every):
+    """`_rollout` in chunks of `_chunk_steps`, each checked finite; records concatenated."""
+    chunk = _chunk_steps(mesh.n_vertices, every)
+    done, recs = 0, []
+    while True:
+        n = min(chunk, n_steps - done)
+        p = _slice_pushes(pushes, done, done + n)
+        new, r = _rollout(params, mesh, state, p, n, record, every, False)
+        if not bool(_all_finite(new)):
+            k = done + _first_bad_step(params, mesh, state, p, n)
+            raise _checks.NonFiniteError(
+                f"rollout: the water became non-finite (NaN or inf) at step {k} of {n_steps} "
+                f"(t = {k * float(params.dt):.6g} s); likely cause: "
+                f"{_water_cause(params, pushes)}",
+                step=k,
+            )
+        state, done = new, done + n
+        recs.append(r)
+        if done >= n_steps:
+            break
+    if record is None:
+        return state, None
+    if len(recs) == 1:
+        return state, recs[0]
+    return state, jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *recs)
+
+
+@eqx.filter_jit
+def _finite_steps(params, mesh, state, pushes, n):
+    """(n,) bool: whether the state after each step is finite (the guard's locator)."""
+    rest = _rest_rows(mesh, state.displacement.dtype)
+
+    def body(rows, p):
+        rows = _step_rows(params, rest, rows, pushes if p is None else p)
+        return rows, jnp.all(jnp.stack([jnp.all(jnp.isfinite(r)) for r in rows]))
+
+    xs = pushes if pushes.timed else None
+    _, ok = lax.scan(body, _to_rows(state), xs, length=n)
+    return ok
+
+
+def _first_bad_step(params, mesh, state, pushes, n) -> int:
+    """The 1-based step after which the state is first non-finite (run only on failure)."""
+    k = _checks.first_nonfinite(_finite_steps(params, mesh, state, pushes, n))
+    return n if k is None else k + 1
+
+
+def _water_cause(params: WaterParams, pushes: Pushes) -> str:
+    """A likely cause of a non-finite water state, for the guard's message."""
+    s, c, h = float(params.spring), float(params.damping), float(params.dt)
+    f = np.abs(np.asarray(pushes.forces, np.float64))
+    fmax = float(f.max()) if f.size else 0.0
+    ratio = h * math.sqrt(s) / 2.0
+    if fmax * h * h > 1e3:
+        return (
+            f"pushes of up to {fmax:.4g} N move a vertex by about F dt^2 = {fmax * h * h:.3g} "
+            "world units in one step; use smaller forces"
+        )
+    if ratio > 0.95 or c * h > 0.95:
+        return (
+            f"dt = {h:.6g} s is close to the stability limit {largest_stable_dt(s, c):.6g} s "
+            "(float32 rounding can cross it); use a smaller dt"
+        )
+    return (
+        "the starting state or the pushes drive values beyond the float range; check them "
+        f"(largest push {fmax:.4g} N, spring {s:.6g}, damping {c:.6g}, dt {h:.6g})"
+    )
 
 
 # Vertices of the water-only rule never interact (each sees the same push points), so for

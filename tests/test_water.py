@@ -315,7 +315,7 @@ def test_bad_pushes():
 
     with pytest.raises(Exception, match="must be finite"):
         jax.block_until_ready(run(jnp.array([jnp.nan])))
-    timed = jw.Pushes(np.zeros((5, 1, 3)), np.zeros((5, 1, 3)), np.zeros((5, 1)))
+    timed = jw.Pushes(np.zeros((5, 1, 3)), np.tile([0.0, 1, 0], (5, 1, 1)), np.zeros((5, 1)))
     with pytest.raises(ValueError, match=r"n_steps \(4\) must equal the time axis"):
         jw.rollout(jw.WaterParams(), mesh, jw.WaterState.rest(mesh), timed, 4)
     with pytest.raises(ValueError, match="step takes the pushes of one step"):
