@@ -24,6 +24,7 @@ __all__ = [
     "flipped_triangles",
     "float_dtype",
     "grid_mesh",
+    "grid_shape",
     "surface_at",
     "vertex_normals",
 ]
@@ -91,21 +92,19 @@ def _check_positive_finite(name: str, value: float, allowed: str = "> 0") -> flo
         raise TypeError(f"{name} must be a number ({allowed}); got {value!r}") from None
     if not math.isfinite(v) or v <= 0.0:
         raise ValueError(f"{name} must be finite and {allowed}; got {value!r}")
+    from ._checks import in_dtype
+
+    in_dtype(name, v, float_dtype())  # the value that runs: not inf or 0 in float32
     return v
 
 
-def grid_mesh(size: tuple[float, float] = (15.0, 20.0), spacing: float = 0.5) -> Mesh:
-    """A grid plane of ``size`` world units with vertices every ``spacing``, centred on 0.
+def grid_shape(size: tuple[float, float], spacing: float) -> tuple[int, int]:
+    """The (nx, nz) vertex counts `grid_mesh` would build, checked, without building it.
 
-    The paper's pool, ``grid_mesh((15, 20), 0.5)``, has 31 x 41 vertices. When a size is not
-    a whole number of cells, the grid covers the largest whole number of cells that fits.
-
-    Args:
-        size: (size_x, size_z) in world units, each >= spacing.
-        spacing: vertex spacing in world units, > 0.
-
-    Returns:
-        A `Mesh` with ``rest`` (V, 3), ``triangles`` (T, 3) int32, ``shape`` (nx, nz).
+    Raises:
+        TypeError/ValueError naming ``size`` or ``spacing``: not numbers, not finite and > 0,
+        smaller than one cell, more than MAX_VERTICES vertices, or more than the memory
+        available (about BYTES_PER_VERTEX bytes a vertex).
     """
     spacing = _check_positive_finite("spacing", spacing, "> 0 (world units)")
     try:
@@ -136,6 +135,24 @@ def grid_mesh(size: tuple[float, float] = (15.0, 20.0), spacing: float = 0.5) ->
         f"grid_mesh(size={size!r}, spacing={spacing!r}) ({nx} x {nz} vertices)",
         "choose a larger spacing or a smaller size",
     )
+    return nx, nz
+
+
+def grid_mesh(size: tuple[float, float] = (15.0, 20.0), spacing: float = 0.5) -> Mesh:
+    """A grid plane of ``size`` world units with vertices every ``spacing``, centred on 0.
+
+    The paper's pool, ``grid_mesh((15, 20), 0.5)``, has 31 x 41 vertices. When a size is not
+    a whole number of cells, the grid covers the largest whole number of cells that fits.
+
+    Args:
+        size: (size_x, size_z) in world units, each >= spacing.
+        spacing: vertex spacing in world units, > 0.
+
+    Returns:
+        A `Mesh` with ``rest`` (V, 3), ``triangles`` (T, 3) int32, ``shape`` (nx, nz).
+    """
+    nx, nz = grid_shape(size, spacing)
+    spacing = float(spacing)
     x0 = -0.5 * (nx - 1) * spacing
     z0 = -0.5 * (nz - 1) * spacing
     ix, iz = np.meshgrid(np.arange(nx), np.arange(nz), indexing="ij")

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from ._checks import MAX_MASS, in_dtype
 from ._kinds import BOX, CAPSULE, PINK, PURPLE, SPHERE
 from ._mesh import _check_positive_finite as _positive
 from ._mesh import float_dtype
@@ -62,6 +63,7 @@ def _vec(name: str, value, n: int) -> tuple[float, ...]:
         raise ValueError(f"{name} must have {n} components; got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite; got {a.tolist()}")
+    in_dtype(name, a, float_dtype())
     return tuple(float(x) for x in a)
 
 
@@ -101,7 +103,11 @@ class Body:
     def __post_init__(self):
         if self.kind not in KINDS:
             raise ValueError(f"kind must be one of {sorted(KINDS)}; got {self.kind!r}")
-        object.__setattr__(self, "mass", _positive("mass", self.mass, "> 0 (kg)"))
+        m = _positive("mass", self.mass, f"in (0, {MAX_MASS:g}] kg")
+        if m > MAX_MASS:
+            raise ValueError(f"mass must be in (0, {MAX_MASS:g}] kg; got {self.mass!r}")
+        in_dtype("mass", m, float_dtype(), "kg")
+        object.__setattr__(self, "mass", m)
         size = _vec("size", self.size, 3)
         if self.kind == "sphere":
             _positive("radius", size[0], "> 0 (world units)")

@@ -24,7 +24,13 @@ def _image(a, name: str = "frame", gray: bool = True) -> np.ndarray:
     if x.dtype != np.uint8:
         if not np.issubdtype(x.dtype, np.floating):
             raise TypeError(f"{name} must be uint8 or float in [0, 1]; got dtype {x.dtype}")
-        x = (np.clip(np.nan_to_num(x), 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
+        bad = ~np.isfinite(x)
+        if bad.any():  # a NaN frame would silently become a black image
+            raise ValueError(
+                f"{name} holds {int(bad.sum())} NaN or inf values (of {x.size}); an image must "
+                "be finite (was it rendered from a non-finite state?)"
+            )
+        x = (np.clip(x, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
     return x[..., :3]
 
 

@@ -28,6 +28,8 @@ import ipywidgets as widgets
 import numpy as np
 from jupyter_rfb import RemoteFrameBuffer
 
+from ._checks import MAX_CLICK_FORCE, NonFiniteError
+
 __all__ = [
     "BACKEND_ENV",
     "PYVISTA_BACKENDS",
@@ -133,8 +135,10 @@ def _check_pool_args(steps_per_frame, click_force) -> None:
     if not 1 <= steps_per_frame <= 16:
         raise ValueError(f"steps_per_frame must be an int in [1, 16]; got {steps_per_frame}")
     cf = float(click_force)
-    if not (np.isfinite(cf) and cf >= 0):
-        raise ValueError(f"click_force must be finite and >= 0 (newtons); got {click_force!r}")
+    if not (np.isfinite(cf) and 0 <= cf <= MAX_CLICK_FORCE):
+        raise ValueError(
+            f"click_force must be in [0, {MAX_CLICK_FORCE:g}] newtons; got {click_force!r}"
+        )
 
 
 def _current_egl_context():
@@ -240,6 +244,7 @@ class PoolWidget(RemoteFrameBuffer):
         self._last_frame = None  # the last rendered frame, (H, W, 3) uint8
         self.frames = 0
         self.steps = 0
+        self.blowups = 0  # steps the finite-state guard refused (the state was kept)
         self.running = True
         self.message = ""
         self.last_error: str | None = None
@@ -484,15 +489,21 @@ class PoolWidget(RemoteFrameBuffer):
         with self.lock:
             if self.running:
                 click, self.pending_click = self.pending_click, None
-                self.state = self._sc.advance(
-                    self.scene,
-                    self.state,
-                    self.move,
-                    self.steps_per_frame,
-                    click_point=click,
-                    click_force=self.click_force if click is not None else 0.0,
-                )
-                self.steps += self.steps_per_frame
+                try:
+                    self.state = self._sc.advance(
+                        self.scene,
+                        self.state,
+                        self.move,
+                        self.steps_per_frame,
+                        click_point=click,
+                        click_force=self.click_force if click is not None else 0.0,
+                    )
+                    self.steps += self.steps_per_frame
+                except NonFiniteError as e:
+                    # the guard: keep the last good state (advance is pure) and say why
+                    self.blowups += 1
+                    self.message = f"refused: {e}; kept the last good state"
+                    self._update_status(error=True)
             verts = self._sc.water_vertices(self.scene, self.state)
             bodies = self._sc.body_arrays(self.scene, self.state)
             t = float(self.state.t)

@@ -49,7 +49,7 @@ import numpy as np
 from jax import lax
 from jaxtyping import Array, Float
 
-from . import _pipeline
+from . import _checks, _pipeline
 from . import bodies as _b
 from ._collider import Boxes, box_contacts, contact_window, unity_pool
 from ._mesh import Mesh, float_dtype, grid_mesh
@@ -60,8 +60,10 @@ from ._water import (
     _check_params_concrete,
     _checked,
     _from_rows,
+    _is_concrete,
     _rest_rows,
     _to_rows,
+    largest_stable_dt,
 )
 from ._waves import Waves, wave_height
 from .bodies import Bodies, Body, BodyState
@@ -138,6 +140,8 @@ class Controls(eqx.Module):
         for name, a in (("move", move), ("click_points", cp), ("click_forces", cf)):
             if not isinstance(a, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(a))):
                 raise ValueError(f"Controls.{name} must be finite")
+        if not isinstance(cf, jax.core.Tracer) and n:
+            _check_click_force("Controls.click_forces", np.asarray(cf))
         if not isinstance(move, jax.core.Tracer) and n:
             longest = float(jnp.max(jnp.linalg.norm(move, axis=-1)))
             if longest > 1.0 + 1e-5:
@@ -215,7 +219,21 @@ class Controls(eqx.Module):
 def _check_steps(name, n, minimum: int = 0) -> int:
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < minimum:
         raise ValueError(f"{name} must be an int >= {minimum}; got {n!r}")
+    if n > _checks.MAX_STEPS:
+        raise ValueError(f"{name} must be at most {_checks.MAX_STEPS:.0e}; got {n!r}")
     return int(n)
+
+
+def _check_click_force(name: str, force) -> None:
+    """A click's force must lie in [0, MAX_CLICK_FORCE] newtons (the CLI's limit too): a
+    click of 1e10 N turns the water into NaN within a step."""
+    f = np.asarray(force, np.float64)
+    bad = ~((f >= 0) & (f <= _checks.MAX_CLICK_FORCE))
+    if bad.any():
+        raise ValueError(
+            f"{name} must be in [0, {_checks.MAX_CLICK_FORCE:g}] newtons; got "
+            f"{_checks._first(f, bad)}"
+        )
 
 
 def _finite(name: str, value) -> float:
@@ -389,6 +407,11 @@ class Scene(eqx.Module):
             v = _finite(name, val)
             if not v > 0:
                 raise ValueError(f"{name} must be finite and > 0; got {val!r}")
+            _checks.in_dtype(name, v, float_dtype())
+        if float(gravity) > _checks.MAX_GRAVITY:
+            raise ValueError(
+                f"gravity must be at most {_checks.MAX_GRAVITY:g} world units / s^2; got {gravity!r}"
+            )
         for name, val in (
             ("linear_drag", linear_drag),
             ("angular_drag", angular_drag),
@@ -636,6 +659,18 @@ def _check_state(scene: Scene, state: SceneState) -> None:
             f"state.water.displacement must be ({v}, 3) for this mesh; got "
             f"{state.water.displacement.shape}"
         )
+    parts = {
+        "water.displacement": state.water.displacement,
+        "water.velocity": state.water.velocity,
+        "bodies.position": state.bodies.position,
+        "bodies.orientation": state.bodies.orientation,
+        "bodies.velocity": state.bodies.velocity,
+        "bodies.angular_velocity": state.bodies.angular_velocity,
+        "t": state.t,
+    }
+    for name, a in parts.items():
+        if _is_concrete(a) and not np.isfinite(np.asarray(a)).all():
+            raise ValueError(f"state.{name} must be finite; it holds NaN or inf")
 
 
 def _to_scene_state(rows, bs, t) -> SceneState:
@@ -700,15 +735,69 @@ def simulate(
         raise ValueError(f"record must be 'state', 'bodies', None or a function; got {record!r}")
     state = scene.initial_state() if state is None else state
     _check_state(scene, state)
+    leaves = jax.tree_util.tree_leaves((scene, controls, state))
+    if all(_is_concrete(a) for a in leaves):
+        # concrete: in chunks that Ctrl-C can stop, each checked finite (the guard)
+        return _guarded_simulate(scene, controls, state, n_steps, every, record)
     if record is None and n_steps > 0:  # nothing to keep between steps: one chunk of all
         every = n_steps
-    final, recs, reach = _simulate(scene, controls, state, n_steps, every, record)
+    final, recs, reach, _ = _simulate(scene, controls, state, n_steps, every, record)
     _check_reach(scene, reach)
     return final, recs
 
 
+# A concrete `simulate` longer than this many steps (a second or so of scene steps on one CPU
+# core) runs in chunks of it, one compiled call each (a single executable for every chunk:
+# the last, shorter one is padded and masked), so that Ctrl-C stops it between chunks.
+_SCENE_CHUNK = 1024
+
+
+def _guarded_simulate(scene, controls, state, n_steps, every, record):
+    chunk = max(every, _SCENE_CHUNK // every * every)
+    if n_steps <= chunk:
+        e = n_steps if record is None and n_steps > 0 else every
+        final, recs, reach, bad = _simulate(scene, controls, state, n_steps, e, record)
+        _raise_nonfinite(scene, "simulate", int(bad), n_steps, controls.click_forces)
+        _check_reach(scene, reach)
+        return final, recs
+    e = chunk if record is None else every
+    done, out = 0, []
+    while done < n_steps:
+        n = min(chunk, n_steps - done)
+        part = jax.tree_util.tree_map(
+            lambda a, n=n, d=done: jnp.pad(
+                a[d : d + n], [(0, chunk - n)] + [(0, 0)] * (a.ndim - 1)
+            ),
+            controls,
+        )
+        nv, base = jnp.asarray(n, jnp.int32), jnp.asarray(done, jnp.int32)
+        state, recs, reach, bad = _simulate(scene, part, state, chunk, e, record, nv, base)
+        _raise_nonfinite(scene, "simulate", int(bad), n_steps, controls.click_forces)
+        _check_reach(scene, reach)
+        if record is not None:
+            out.append(jax.tree_util.tree_map(lambda a, k=n // e: a[:k], recs))
+        done += n
+    if record is None:
+        return state, None
+    return state, jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *out)
+
+
+def _finite_carry(carry):
+    """Whether every value of a step's carry (water rows, bodies, t) is finite."""
+    rows, bs, t = carry
+    parts = (*rows, bs.position, bs.orientation, bs.velocity, bs.angular_velocity, t)
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in parts]))
+
+
+def _guard(bad, i, carry):
+    """The first non-finite step so far (1-based; -1 while all are finite)."""
+    return jnp.where((bad < 0) & ~_finite_carry(carry), i + 1, bad)
+
+
 @eqx.filter_jit
-def _simulate(scene, controls, state, n_steps, every, record):
+def _simulate(scene, controls, state, n_steps, every, record, n_valid=None, base=0):
+    # n_valid (traced): steps past it keep the state (the padded tail of the last chunk);
+    # base: the chunk's first step, for the guard's step count.
     scene = _checked_scene(scene)
     rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
     n_out = n_steps // every
@@ -716,9 +805,13 @@ def _simulate(scene, controls, state, n_steps, every, record):
     xs = jax.tree_util.tree_map(lambda a: a.reshape((n_out, every) + a.shape[1:]), ctrls)
 
     def inner(c, ctrl):
-        carry, reach = c
-        carry, _, r = _pipeline.step(scene, rest, carry, ctrl)
-        return (carry, jnp.maximum(reach, r)), None
+        carry, reach, bad, i = c
+        new, _, r = _pipeline.step(scene, rest, carry, ctrl)
+        if n_valid is not None:
+            live = i < n_valid
+            new = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, carry)
+            r = jnp.where(live, r, reach)
+        return (new, jnp.maximum(reach, r), _guard(bad, base + i, new), i + 1), None
 
     def outer(c, ctrl):
         c, _ = lax.scan(inner, c, ctrl)
@@ -726,8 +819,48 @@ def _simulate(scene, controls, state, n_steps, every, record):
 
     carry0 = (_to_rows(state.water), state.bodies, state.t)
     reach0 = jnp.zeros((), state.t.dtype)
-    (carry, reach), recs = lax.scan(outer, (carry0, reach0), xs, length=n_out)
-    return _to_scene_state(*carry), recs, reach
+    c0 = (carry0, reach0, jnp.asarray(-1, jnp.int32), jnp.asarray(0, jnp.int32))
+    (carry, reach, bad, _), recs = lax.scan(outer, c0, xs, length=n_out)
+    return _to_scene_state(*carry), recs, reach, bad
+
+
+def _raise_nonfinite(scene: Scene, where: str, bad: int, n_steps: int, click_forces) -> None:
+    """The guard's error: the first non-finite step and the likely cause."""
+    if bad < 0:
+        return
+    dt = float(scene.params.dt)
+    raise _checks.NonFiniteError(
+        f"{where}: the scene became non-finite (NaN or inf) at step {bad} of {n_steps} "
+        f"(t = {bad * dt:.6g} s after the start); likely cause: "
+        f"{_scene_cause(scene, click_forces)}",
+        step=bad,
+    )
+
+
+def _scene_cause(scene: Scene, click_forces) -> str:
+    """A likely cause of a non-finite scene state, for the guard's message."""
+    p = scene.params
+    s, c, h = float(p.spring), float(p.damping), float(p.dt)
+    cf = np.asarray(click_forces, np.float64)
+    click = float(cf.max()) if cf.size else 0.0
+    mass = np.asarray(scene.bodies.mass, np.float64)
+    heavy = float(mass.max()) if mass.size else 0.0
+    if max(h * math.sqrt(s) / 2.0, c * h) > 0.95:
+        return (
+            f"dt = {h:.6g} s is close to the water's stability limit "
+            f"{largest_stable_dt(s, c):.6g} s; use a smaller dt"
+        )
+    if click * h * h > 0.1:
+        return f"a click of {click:.4g} N (it moves a vertex by about F dt^2 per step)"
+    if heavy * float(scene.gravity) * h * h / max(s * h * h, 1e-30) > 100.0:
+        return (
+            f"a body of {heavy:.4g} kg presses the water down by about m g / spring = "
+            f"{heavy * float(scene.gravity) / s:.3g} world units (too heavy for spring {s:.4g})"
+        )
+    return (
+        f"a body driven through the water or an extreme spring/damping (spring {s:.6g}, "
+        f"damping {c:.6g}, dt {h:.6g}, largest click {click:.4g} N, heaviest body {heavy:.4g} kg)"
+    )
 
 
 def _check_reach(scene: Scene, reach) -> None:
@@ -758,6 +891,8 @@ def step(scene: Scene, state: SceneState, move=(0.0, 0.0), click_point=None, cli
         The next `SceneState`. (The collider bound is not checked here: see `simulate`.)
     """
     ft = state.t.dtype
+    if _is_concrete(click_force):
+        _check_click_force("click_force", click_force)
     ctrl = (
         jnp.asarray(move, ft),
         jnp.zeros(3, ft) if click_point is None else jnp.asarray(click_point, ft),
@@ -805,11 +940,13 @@ def advance(
     cp = np.zeros(3) if click_point is None else np.asarray(click_point, dtype=float)
     if cp.shape != (3,) or not np.all(np.isfinite(cp)):
         raise ValueError(f"click_point must be 3 finite numbers; got {click_point!r}")
-    cf = float(click_force)
-    if not math.isfinite(cf):
-        raise ValueError(f"click_force must be finite; got {click_force!r}")
+    try:
+        cf = float(click_force)
+    except (TypeError, ValueError):
+        raise TypeError(f"click_force must be a number (newtons); got {click_force!r}") from None
+    _check_click_force("click_force", cf)
     _check_state(scene, state)
-    out, reach = _advance(
+    out, reach, bad = _advance(
         scene,
         state,
         jnp.asarray(mv, ft),
@@ -817,6 +954,8 @@ def advance(
         jnp.asarray(cf, ft),
         jnp.asarray(n_steps, jnp.int32),
     )
+    # An interactive loop keeps ``state`` (unchanged: the step is pure) when this raises.
+    _raise_nonfinite(scene, "advance", int(bad), n_steps, np.asarray([cf]))
     _check_reach(scene, reach)
     return out
 
@@ -832,14 +971,15 @@ def _advance(scene, state, move, cp, cf, n_steps):
     scene = _checked_scene(scene)
     rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
 
-    def body(_, c):
-        carry, reach = c
+    def body(i, c):
+        carry, reach, bad = c
         carry, _, r = _pipeline.step(scene, rest, carry, (move, cp, cf))
-        return carry, jnp.maximum(reach, r)
+        return carry, jnp.maximum(reach, r), _guard(bad, i, carry)
 
     carry0 = (_to_rows(state.water), state.bodies, state.t)
-    carry, reach = lax.fori_loop(0, n_steps, body, (carry0, jnp.zeros((), state.t.dtype)))
-    return _to_scene_state(*carry), reach
+    c0 = (carry0, jnp.zeros((), state.t.dtype), jnp.asarray(-1, jnp.int32))
+    carry, reach, bad = lax.fori_loop(0, n_steps, body, c0)
+    return _to_scene_state(*carry), reach, bad
 
 
 # ----------------------------------------------------------------------------- for renderers

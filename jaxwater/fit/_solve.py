@@ -35,7 +35,7 @@ from ._closed_form import closed_form_start
 from ._curve_metrics import METRICS, exact_metrics, smooth_metrics
 from ._result import NEEDS_SETTLED, FitResult, checked_result
 from ._settling import SettlingTest, probe_curve
-from ._targets import _SETTLE_MARGIN, PARAMS, Target, load_target
+from ._targets import _SETTLE_MARGIN, PARAMS, Target, check_start, load_target
 
 __all__ = ["fit", "fit_batch", "levenberg_marquardt", "result_name"]
 
@@ -315,6 +315,8 @@ def _starts(target: Target, start) -> list[list[dict[str, float]]]:
         missing = [k for k in target.free if k not in start]
         if missing:
             raise ValueError(f"start must give every free parameter; missing {missing}")
+        for k in start:  # the TOML [start]'s rule
+            check_start(target.free, k, start[k], f"start {k}={start[k]!r}")
         return [[{k: float(start[k]) for k in target.free}], _SPREAD]
     if target.start:
         return [[dict(target.start)], _SPREAD]

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from .._checks import MAX_STEPS, check_memory
+from .._mesh import grid_shape
 from .._water import largest_stable_dt
 from ._curve_metrics import METRICS
 from ._settling import KINDS, SHAPES, TEST_PUSHES, SettlingTest
@@ -179,6 +181,40 @@ def _number(v, where: str) -> float:
     return v
 
 
+def check_start(free: dict[str, tuple[float, float]], name: str, value: float, where: str) -> float:
+    """A start value of free parameter ``name``, refused outside its [free] bound.
+
+    One rule for a TOML ``[start]`` and a start given to `fit_batch` (``--start``)."""
+    if name not in free:
+        raise ValueError(f"{where}: only free parameters can have a start ({', '.join(free)})")
+    lo, hi = free[name]
+    x = float(value)
+    if not (math.isfinite(x) and lo <= x <= hi):
+        raise ValueError(
+            f"{where}: start {x:g} is outside the bound [{lo:g}, {hi:g}] of [free] {name}"
+        )
+    return x
+
+
+def _unstable_key(raw: dict, box_hi: dict[str, float]) -> str:
+    """The key to blame for an unstable box: the first of dt, spring, damping written in the
+    file whose default (or lower bound) would make the box stable; else dt."""
+    stable_with = {}
+    for k in ("dt", "spring", "damping"):
+        mine = raw.get("free", {}).get(k, raw.get("fixed", {}).get(k))
+        if mine is None:
+            continue
+        trial = dict(box_hi)
+        lo = mine[0] if isinstance(mine, list) and mine else mine
+        trial[k] = min(DEFAULTS[k], float(lo)) if isinstance(lo, int | float) else DEFAULTS[k]
+        s, c, h = trial["spring"], trial["damping"], trial["dt"]
+        stable_with[k] = c * h < 1.0 and h * math.sqrt(s) < 2.0
+    for k, ok in stable_with.items():
+        if ok:
+            return k
+    return next(iter(stable_with), "dt")
+
+
 def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a curve CSV with a header naming columns ``t`` (seconds) and ``depth`` (world units).
 
@@ -241,7 +277,13 @@ def load_target(path: str | Path) -> Target:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"target file {path} does not exist")
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise ValueError(
+            f"{path}: not UTF-8 text (byte 0x{e.object[e.start]:02x} at offset {e.start}); "
+            "save the target file as UTF-8"
+        ) from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -317,6 +359,14 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
         test = SettlingTest(**kw)
     except ValueError as e:
         raise ValueError(f"{_where(path, 'test', None, text)}: {e}") from None
+    grid_key = "spacing" if "spacing" in kw else ("pool" if "pool" in kw else None)
+    try:
+        nx, nz = grid_shape(test.pool, test.spacing)
+    except ValueError as e:
+        raise ValueError(
+            f"{_where(path, 'test', grid_key, text)}: the grid {tuple(test.pool)} at spacing "
+            f"{test.spacing:g} is not valid: {e}"
+        ) from None
 
     # [free], [fixed], [start]
     free: dict[str, tuple[float, float]] = {}
@@ -345,26 +395,41 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
         w = _where(path, "start", k, text)
         if k not in free:
             raise ValueError(f"{w}: only free parameters can have a start ({', '.join(free)})")
-        x = _number(v, w)
-        lo, hi = free[k]
-        if not lo <= x <= hi:
-            raise ValueError(f"{w}: start {x} is outside the bound [{lo}, {hi}]")
-        start[k] = x
+        start[k] = check_start(free, k, _number(v, w), w)
 
     # The whole box must be stable (outside it the rollout diverges and the fit cannot recover).
     box_hi = {k: free.get(k, (fixed.get(k), fixed.get(k)))[1] for k in ("spring", "damping", "dt")}
     s, c, h = box_hi["spring"], box_hi["damping"], box_hi["dt"]
     if c * h >= 1.0 or h * math.sqrt(s) >= 2.0:
-        keys = [k for k in ("spring", "damping", "dt") if k in free] or ["dt"]
-        sec = "free" if keys[0] in free else "fixed"
+        key = _unstable_key(raw, box_hi)
+        sec = "free" if key in free else "fixed"
         raise ValueError(
-            f"{_where(path, sec, keys[0], text)}: the box reaches an unstable update "
+            f"{_where(path, sec, key, text)}: the box reaches an unstable update "
             f"(spring {s:g}, damping {c:g}, dt {h:g} needs damping*dt < 1 and dt*sqrt(spring) < 2;"
             f" the largest stable dt there is {largest_stable_dt(s, c):.4g} s)"
         )
     for k, v in fixed.items():
         if (k in ("spring", "dt") and v <= 0) or (k == "damping" and v < 0):
             raise ValueError(f"{_where(path, 'fixed', k, text)}: must be > 0; got {v}")
+
+    # The fit keeps the trajectory of every step for its derivative: refuse up front what
+    # cannot fit in memory (a duration of 1e7 s, a spacing of 0.003 on the paper's pool).
+    dt_lo = free["dt"][0] if "dt" in free else fixed["dt"]
+    n_steps = test.n_steps(dt_lo)
+    where = _where(path, "test", "duration" if grid_key is None else grid_key, text)
+    if n_steps > MAX_STEPS:
+        raise ValueError(
+            f"{where}: duration {test.duration:g} s at dt {dt_lo:g} s is {n_steps:.3g} steps; "
+            f"at most {MAX_STEPS:.0e}"
+        )
+    try:
+        check_memory(
+            float(n_steps) * nx * nz * 6 * 4,
+            f"a fit of {n_steps} steps on {nx} x {nz} vertices",
+            "make [test] duration shorter or spacing larger",
+        )
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
 
     # [target]
     tg = raw["target"]

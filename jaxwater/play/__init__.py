@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from .._checks import MAX_CLICK_FORCE
 from ..render._camera import CAMERAS
 from ._core import (
     DAMPING_RANGE,
@@ -128,7 +129,7 @@ def validate(args) -> tuple[PlayConfig, dict]:
     spring = _number("--spring", args.spring, *SPRING_RANGE, "1/s^2")
     damping = _number("--damping", args.damping, *DAMPING_RANGE, "1/s")
     width, height = parse_size(args.size)
-    click = _number("--click-force", args.click_force, 0.0, 1000.0, "newtons")
+    click = _number("--click-force", args.click_force, 0.0, MAX_CLICK_FORCE, "newtons")
     script = parse_keys(args.keys) if args.keys else None
     scale = args.render_scale
     if scale != "auto":

@@ -94,6 +94,7 @@ class Game:
         self.drops = 0
         self.resets = 0
         self.blowups = 0
+        self._good = True  # the last physics call stayed finite
         self.fps = 0.0
         self._frame_times: collections.deque[float] = collections.deque(maxlen=120)
         # Per-frame seconds of the last few thousand frames (the benchmark reads them).
@@ -194,7 +195,7 @@ class Game:
         if n:
             self._prev = self._cur
             move = self._walled(self.controls.move(self.forward_xz()), n)
-            self.physics.advance(
+            ok = self.physics.advance(
                 move,
                 n,
                 click_point=self.click_point,
@@ -202,30 +203,22 @@ class Game:
             )
             self._snapshot()
             self._last_n = n
-            if not self._finite():
+            if not ok and self._good:
                 # Extreme live settings can still blow the scene up (a body driven through
-                # the mesh); say so and start over rather than crash in the renderer.
+                # the mesh): the physics kept its last good state; say so (once, until a
+                # step succeeds again) rather than crash in the renderer.
                 self.blowups += 1
                 print(
-                    f"jaxwater play: the simulation became non-finite at spring {self.spring:g},"
-                    f" damping {self.damping:g}; the pool was reset",
+                    f"jaxwater play: {n} step(s) at spring {self.spring:g}, damping "
+                    f"{self.damping:g} made the simulation non-finite; kept the last good state",
                     file=sys.stderr,
                     flush=True,
                 )
-                self.reset()
+            self._good = ok
         self.timings["physics"].append(time.perf_counter() - t0)
         self.steps_per_frame.append(n)
         self.frames += 1
         return n
-
-    def _finite(self) -> bool:
-        b = self._cur["bodies"]
-        act = np.asarray(b["active"], bool)
-        return bool(
-            np.isfinite(self._cur["vertices"]).all()
-            and np.isfinite(np.asarray(b["position"])[act]).all()
-            and np.isfinite(np.asarray(b["quaternion"])[act]).all()
-        )
 
     def _walled(self, move: np.ndarray, n: int) -> np.ndarray:
         """The player's controls stop at the pool's rim (the scene has no walls: a body that

@@ -93,6 +93,16 @@ def _advance_scene(scene, state, move, cp, cf, n):
     return S._to_scene_state(*carry)
 
 
+def _finite_frame(d: np.ndarray, n_vertices: int, n_bodies: int) -> bool:
+    """Whether the frame data (`_frame_data`) of the water and the active bodies is finite
+    (an inactive slot is frozen wherever it was parked)."""
+    o = 3 * n_vertices
+    active = d[o + 10 * n_bodies : o + 11 * n_bodies] > 0.5
+    pos = d[o : o + 3 * n_bodies].reshape(n_bodies, 3)[active]
+    quat = d[o + 3 * n_bodies : o + 7 * n_bodies].reshape(n_bodies, 4)[active]
+    return bool(np.isfinite(d[:o]).all() and np.isfinite(pos).all() and np.isfinite(quat).all())
+
+
 class ScenePhysics:
     """The paper's pool from `jaxwater.scene`: water, the purple player, pink bodies, waves.
 
@@ -180,13 +190,14 @@ class ScenePhysics:
         self._refresh()
         return True
 
-    def advance(self, move, n: int, click_point=None, click_force: float = 0.0) -> None:
+    def advance(self, move, n: int, click_point=None, click_force: float = 0.0) -> bool:
+        """n steps; False (and the state before them kept) when they made it non-finite."""
         if n <= 0:
-            return
+            return True
         ft = self.mesh.rest.dtype
         cp = np.zeros(3, ft) if click_point is None else np.asarray(click_point, ft)
         cf = np.asarray(0.0 if click_point is None else click_force, ft)
-        self.state, data = _advance_jit(
+        state, data = _advance_jit(
             self._static,
             self._dynamic,
             self.state,
@@ -195,7 +206,12 @@ class ScenePhysics:
             cf,
             np.asarray(int(n), np.int32),
         )
-        self._unpack(data)
+        d = np.asarray(data)
+        if not _finite_frame(d, self.mesh.n_vertices, self.scene.n_bodies):
+            return False  # the guard: keep the last good state (and its frame data)
+        self.state = state
+        self._unpack(d)
+        return True
 
     def _refresh(self) -> None:
         self._unpack(_frame_jit(self._static, self._dynamic, self.state))
