@@ -84,7 +84,7 @@ def in_dtype(name: str, value, dtype, unit: str = "") -> np.ndarray:
     if under.any():
         raise ValueError(
             f"{name}{unit} = {_first(wide, under)} underflows {np.dtype(dtype).name} (smallest "
-            f"normal {float(fi.tiny):.3g}); use 0 or a larger value"
+            f"normal {float(fi.tiny):.3g})"
         )
     return cast
 

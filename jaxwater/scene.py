@@ -402,7 +402,15 @@ class Scene(eqx.Module):
         waves = Waves.none() if waves is None else waves
         if not isinstance(waves, Waves):
             raise TypeError(f"waves must be jaxwater Waves; got {type(waves).__name__}")
-        specs = list(bodies)
+        try:
+            specs = list(bodies)
+        except TypeError:
+            raise TypeError(f"bodies must be a sequence of Body; got {bodies!r}") from None
+        if not specs:
+            raise ValueError(
+                "bodies must hold at least one Body (for a pool without bodies, give a parked "
+                "slot: bodies.sphere(active=False, position=...))"
+            )
         for name, val in (("gravity", gravity), ("water_density", water_density)):
             v = _finite(name, val)
             if not v > 0:
