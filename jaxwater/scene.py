@@ -437,8 +437,10 @@ class Scene(eqx.Module):
                 raise ValueError(f"player_climb must be None or >= 0 (units / s); got {pc}")
             player_climb = pc
         floor_y = _finite("floor_y", floor_y)
-        if not floor_y < 0:
-            raise ValueError(f"floor_y must be finite and < 0 (below the water); got {floor_y}")
+        if not -1e6 <= floor_y < 0:
+            raise ValueError(
+                f"floor_y must be in [-1e6, 0) world units (below the water); got {floor_y}"
+            )
         self.substeps = _check_steps("substeps", substeps, 1)
         self.iterations = _check_steps("iterations", iterations, 1)
         self.collider_window = _check_steps("collider_window", collider_window, 1)
@@ -632,7 +634,9 @@ def paper_pool(
         h = float(wave_height(wv, x, z, 0.0)) if wv.n_waves else 0.0
         return (x, max(y, h + r + 0.02), z)
 
-    px, py, pz = player_position
+    px, py, pz = _b._vec("player_position", player_position, 3)
+    if body_position is not None:
+        body_position = _b._vec("body_position", body_position, 3)
     specs = [_b.sphere(2.0, 0.5, lift(px, py, pz, 0.5), color=_b.PURPLE)]
     smalls, larges = [], []
     if body in ("small", "both"):

@@ -15,6 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import jaxwater as jw
 from jaxwater import _checks, _water
@@ -239,3 +241,22 @@ def test_ctrl_c_stops_a_long_rollout():
     assert "KeyboardInterrupt" in err and "finished" not in out
     assert waited < 10.0, waited
     print(f"stopped {waited:.2f} s after SIGINT")
+
+
+@settings(max_examples=25, deadline=None, database=None)
+@given(
+    move=st.one_of(st.tuples(st.floats(-1, 1), st.floats(-1, 1)), st.just((2.0, 0.0)), st.none()),
+    n=st.one_of(st.integers(-1, 70), st.floats(0, 3), st.just(True)),
+    point=st.one_of(st.none(), st.tuples(st.floats(-3, 3), st.just(0.0), st.floats(-3, 3))),
+    force=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(0, 1000)),
+)
+def test_advance_arguments(tiny, move, n, point, force):
+    """Every argument of advance: a clear error naming it, or a finite state."""
+    names = ("move", "n_steps", "click_point", "click_force")
+    try:
+        out = S.advance(tiny, tiny.initial_state(), move, n, click_point=point, click_force=force)
+    except (ValueError, TypeError) as e:
+        assert any(k in str(e) for k in names), str(e)
+        return
+    leaves = jax.tree_util.tree_leaves(out)
+    assert all(np.isfinite(np.asarray(a)).all() for a in leaves if np.asarray(a).dtype.kind == "f")
