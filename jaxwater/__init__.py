@@ -8,6 +8,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 # First: sets jaxwater's XLA CPU default before anything starts JAX's backend (see _xla).
 from . import _xla  # noqa: F401
+from ._checks import NonFiniteError as NonFiniteError
 from ._collider import Boxes as Boxes
 from ._collider import RayHit as RayHit
 from ._collider import raycast_down as raycast_down

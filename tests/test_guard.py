@@ -159,7 +159,7 @@ def test_rollout_names_the_first_non_finite_step(monkeypatch):
     assert first is not None and first > 4
     for chunk_steps in (1000, 4):  # one chunk, and the bad step in the third chunk
         monkeypatch.setattr(_water, "_CHUNK_WORK", SMALL.n_vertices * chunk_steps)
-        with pytest.raises(_checks.NonFiniteError, match=rf"at step {first} of 40") as e:
+        with pytest.raises(jw.NonFiniteError, match=rf"at step {first} of 40") as e:
             jw.rollout(STIFF, SMALL, _blowing_state(SMALL), NONE, 40, record=jw.probe([7]))
         assert e.value.step == first
         assert "likely cause" in str(e.value)
@@ -260,3 +260,20 @@ def test_advance_arguments(tiny, move, n, point, force):
         return
     leaves = jax.tree_util.tree_leaves(out)
     assert all(np.isfinite(np.asarray(a)).all() for a in leaves if np.asarray(a).dtype.kind == "f")
+
+
+def test_play_keeps_the_last_good_frame():
+    """play's physics refuses a frame whose water or active bodies are not finite."""
+    from jaxwater.play._physics import _finite_frame
+
+    nv, nb = 4, 2
+    d = np.zeros(3 * nv + 11 * nb + 1, np.float32)
+    d[3 * nv + 10 * nb : 3 * nv + 11 * nb] = [1.0, 0.0]  # body 0 active, body 1 parked
+    assert _finite_frame(d, nv, nb)
+    parked = d.copy()
+    parked[3 * nv + 3] = np.nan  # the parked body's position: frozen, not drawn
+    assert _finite_frame(parked, nv, nb)
+    for i in (5, 3 * nv + 1, 3 * nv + 3 * nb + 2):  # water, an active position, its rotation
+        bad = d.copy()
+        bad[i] = np.inf
+        assert not _finite_frame(bad, nv, nb)
