@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import tomllib
 
 import jax
 import jax.numpy as jnp
@@ -277,3 +278,38 @@ def test_play_keeps_the_last_good_frame():
         bad = d.copy()
         bad[i] = np.inf
         assert not _finite_frame(bad, nv, nb)
+
+
+def test_fit_toml_messages_name_the_file_and_key(tmp_path, monkeypatch):
+    from jaxwater.fit import _solve, _targets
+
+    monkeypatch.setattr(_checks, "available_memory", lambda: 16 * 2**30)
+
+    base = (
+        '[test]\nkind = "landing"\nmass = 2.0\nduration = 6.0\n\n[target]\nsag = 0.6\n\n'
+        "[free]\nspring = [2.0, 100.0]\n"
+    )
+
+    def load(name, text):
+        path = tmp_path / f"{name}.toml"
+        path.write_bytes(text if isinstance(text, bytes) else text.encode())
+        with pytest.raises(ValueError) as e:
+            _targets.load_target(path)
+        assert str(path) in str(e.value)
+        return str(e.value)
+
+    assert "not UTF-8 text (byte 0x82" in load("latin", b'name = "\x82"\n' + base.encode())
+    msg = load("coarse", base.replace("duration = 6.0", "duration = 6.0\nspacing = 100.0"))
+    assert "[test] spacing (line 5)" in msg and "at least one cell" in msg
+    msg = load("fine", base.replace("duration = 6.0", "duration = 6.0\nspacing = 0.003"))
+    assert "[test] spacing" in msg and "GiB of memory" in msg
+    msg = load("long", base.replace("duration = 6.0", "duration = 1e7"))
+    assert "[test] duration" in msg
+    assert "[fixed] dt" in load("unstable", base + "\n[fixed]\ndt = 0.5\n")
+    assert "[free] spring" in load("stiff", base.replace("100.0]", "1e6]"))
+    msg = load("start", base + "\n[start]\nspring = 1e9\n")
+    assert "start 1e+09 is outside the bound [2, 100] of [free] spring" in msg
+    # the same rule for a start given to the fit (the CLI's --start)
+    target = _targets.target_from_dict(tomllib.loads(base))
+    with pytest.raises(ValueError, match=r"start 1e\+09 is outside the bound \[2, 100\]"):
+        _solve.fit_batch([target], [{"spring": 1e9}], progress=False)

@@ -316,7 +316,7 @@ def _starts(target: Target, start) -> list[list[dict[str, float]]]:
         if missing:
             raise ValueError(f"start must give every free parameter; missing {missing}")
         for k in start:  # the TOML [start]'s rule
-            check_start(target.free, k, start[k], f"start {k}={start[k]!r}")
+            check_start(target.free, k, start[k], f"start {k}")
         return [[{k: float(start[k]) for k in target.free}], _SPREAD]
     if target.start:
         return [[dict(target.start)], _SPREAD]
