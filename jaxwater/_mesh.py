@@ -24,6 +24,7 @@ __all__ = [
     "flipped_triangles",
     "float_dtype",
     "grid_mesh",
+    "grid_shape",
     "surface_at",
     "vertex_normals",
 ]
@@ -77,6 +78,12 @@ class Mesh(eqx.Module):
         return self.vertex_index(ix, iz)
 
 
+MAX_VERTICES = 50_000_000
+# Bytes per vertex a grid needs while it is built and first stepped (NumPy's float64 build
+# arrays, the mesh, a state and a rollout's rows): measured about 220 (a 2001 x 2001 grid).
+BYTES_PER_VERTEX = 256
+
+
 def _check_positive_finite(name: str, value: float, allowed: str = "> 0") -> float:
     """``value`` as a float, or a TypeError/ValueError naming ``name`` and the allowed range."""
     try:
@@ -85,7 +92,50 @@ def _check_positive_finite(name: str, value: float, allowed: str = "> 0") -> flo
         raise TypeError(f"{name} must be a number ({allowed}); got {value!r}") from None
     if not math.isfinite(v) or v <= 0.0:
         raise ValueError(f"{name} must be finite and {allowed}; got {value!r}")
+    from ._checks import in_dtype
+
+    in_dtype(name, v, float_dtype())  # the value that runs: not inf or 0 in float32
     return v
+
+
+def grid_shape(size: tuple[float, float], spacing: float) -> tuple[int, int]:
+    """The (nx, nz) vertex counts `grid_mesh` would build, checked, without building it.
+
+    Raises:
+        TypeError/ValueError naming ``size`` or ``spacing``: not numbers, not finite and > 0,
+        smaller than one cell, more than MAX_VERTICES vertices, or more than the memory
+        available (about BYTES_PER_VERTEX bytes a vertex).
+    """
+    spacing = _check_positive_finite("spacing", spacing, "> 0 (world units)")
+    try:
+        sx, sz = size
+    except (TypeError, ValueError):
+        raise TypeError(f"size must be a pair (size_x, size_z); got {size!r}") from None
+    sx = _check_positive_finite("size[0]", sx, f">= spacing ({spacing})")
+    sz = _check_positive_finite("size[1]", sz, f">= spacing ({spacing})")
+    for name, s in (("size[0]", sx), ("size[1]", sz)):
+        if s < spacing * (1 - 1e-9):
+            raise ValueError(f"{name} must be at least one cell (>= spacing = {spacing}); got {s}")
+    cells = (sx / spacing, sz / spacing)  # may be inf: size 1e300 at spacing 1e-300
+    if not all(c < MAX_VERTICES for c in cells):
+        raise ValueError(
+            f"size / spacing gives {cells[0]:.3g} x {cells[1]:.3g} cells; at most "
+            f"{MAX_VERTICES:.0e} vertices are allowed (spacing={spacing!r}, size={size!r})"
+        )
+    nx = int(math.floor(cells[0] + 1e-9)) + 1
+    nz = int(math.floor(cells[1] + 1e-9)) + 1
+    if nx * nz > MAX_VERTICES:
+        raise ValueError(
+            f"size / spacing gives {nx} x {nz} vertices; at most {MAX_VERTICES:.0e} are allowed"
+        )
+    from ._checks import check_memory
+
+    check_memory(
+        nx * nz * BYTES_PER_VERTEX,
+        f"grid_mesh(size={size!r}, spacing={spacing!r}) ({nx} x {nz} vertices)",
+        "choose a larger spacing or a smaller size",
+    )
+    return nx, nz
 
 
 def grid_mesh(size: tuple[float, float] = (15.0, 20.0), spacing: float = 0.5) -> Mesh:
@@ -101,20 +151,8 @@ def grid_mesh(size: tuple[float, float] = (15.0, 20.0), spacing: float = 0.5) ->
     Returns:
         A `Mesh` with ``rest`` (V, 3), ``triangles`` (T, 3) int32, ``shape`` (nx, nz).
     """
-    spacing = _check_positive_finite("spacing", spacing, "> 0 (world units)")
-    try:
-        sx, sz = size
-    except (TypeError, ValueError):
-        raise TypeError(f"size must be a pair (size_x, size_z); got {size!r}") from None
-    sx = _check_positive_finite("size[0]", sx, f">= spacing ({spacing})")
-    sz = _check_positive_finite("size[1]", sz, f">= spacing ({spacing})")
-    for name, s in (("size[0]", sx), ("size[1]", sz)):
-        if s < spacing * (1 - 1e-9):
-            raise ValueError(f"{name} must be at least one cell (>= spacing = {spacing}); got {s}")
-    nx = int(math.floor(sx / spacing + 1e-9)) + 1
-    nz = int(math.floor(sz / spacing + 1e-9)) + 1
-    if nx * nz > 50_000_000:
-        raise ValueError(f"size / spacing gives {nx} x {nz} vertices; at most 5e7 are allowed")
+    nx, nz = grid_shape(size, spacing)
+    spacing = float(spacing)
     x0 = -0.5 * (nx - 1) * spacing
     z0 = -0.5 * (nz - 1) * spacing
     ix, iz = np.meshgrid(np.arange(nx), np.arange(nz), indexing="ij")

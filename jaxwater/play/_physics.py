@@ -12,6 +12,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxwater._checks import NonFiniteError
+
 __all__ = ["PRESET_BODIES", "ScenePhysics"]
 
 # ----------------------------------------------------------------------------- the scene
@@ -108,12 +110,20 @@ class ScenePhysics:
         self._refresh()
         return True
 
-    def advance(self, move, n: int, click_point=None, click_force: float = 0.0) -> None:
-        """n whole steps of the scene (`jaxwater.scene.advance`), then the frame's arrays."""
-        if n > 0:
-            cf = 0.0 if click_point is None else click_force
-            self.state = self._S.advance(self.scene, self.state, move, n, click_point, cf)
-            self._refresh()
+    def advance(self, move, n: int, click_point=None, click_force: float = 0.0) -> bool:
+        """n whole steps of the scene (`jaxwater.scene.advance`), then the frame's arrays.
+
+        False, and the state before them kept, when they made the scene non-finite."""
+        if n <= 0:
+            return True
+        cf = 0.0 if click_point is None else click_force
+        try:
+            state = self._S.advance(self.scene, self.state, move, n, click_point, cf)
+        except NonFiniteError:
+            return False  # the guard: keep the last good state (and its frame data)
+        self.state = state
+        self._refresh()
+        return True
 
     def _refresh(self) -> None:
         self._unpack(_frame_data(self.mesh.rest, self.state))
