@@ -7,6 +7,7 @@ Each entry of `COMMANDS` names a module with ``register(parser)`` (adds its argu
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import sys
 
@@ -54,10 +55,42 @@ def main(argv: list[str] | None = None) -> int:
     run = getattr(mod, f"main_{args._name.replace('-', '_')}", None) or mod.main
     try:
         return int(run(args) or 0)
-    except (ValueError, TypeError, FileNotFoundError) as e:
+    except (ValueError, TypeError, OSError, RuntimeError) as e:
+        if isinstance(e, RuntimeError) and not _is_path_error(e):
+            raise
         # Bad input: a clear one-line message, not a traceback.
-        print(f"jaxwater {args.command}: error: {e}", file=sys.stderr)
+        print(f"jaxwater {args.command}: error: {one_line(e)}", file=sys.stderr)
         return 2
+
+
+# what to do about each OS error a user's path can cause
+_FIXES = {
+    IsADirectoryError: "it is a folder; give a file name",
+    NotADirectoryError: "a part of the path is a file, not a folder; choose another path",
+    FileExistsError: "it exists (as a file where a folder is needed?); choose another path",
+    PermissionError: "no permission; choose a path you can write (or read)",
+    FileNotFoundError: "it does not exist; check the path",
+}
+
+
+def _is_path_error(e: BaseException) -> bool:
+    # pathlib's resolve(strict=True) raises RuntimeError("Symlink loop ...") on Python 3.11
+    return isinstance(e, RuntimeError) and "symlink loop" in str(e).lower()
+
+
+def one_line(e: BaseException) -> str:
+    """A user's mistake as one line: an OS error names its path and the fix."""
+    if isinstance(e, UnicodeDecodeError):
+        return f"a file is not UTF-8 text (byte {e.start}); save it as UTF-8"
+    if isinstance(e, OSError) and e.filename is not None:
+        fix = next((f for t, f in _FIXES.items() if isinstance(e, t)), None)
+        if e.errno == errno.ELOOP:
+            fix = "it is a symlink loop; point it at a real file"
+        where = f"{e.filename}" + (f" -> {e.filename2}" if e.filename2 else "")
+        return f"{where}: {e.strerror or type(e).__name__}" + (f" ({fix})" if fix else "")
+    if _is_path_error(e):
+        return f"{e} (a symlink loop; point it at a real file)"
+    return " ".join(str(e).split("\n")) if str(e) else type(e).__name__
 
 
 if __name__ == "__main__":

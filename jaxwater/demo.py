@@ -30,7 +30,9 @@ register_solver_demo = register
 
 
 def main(args) -> int:
-    out = Path(args.out)
+    from ._io import check_out_dir
+
+    out = check_out_dir(args.out, "--out")
     out.mkdir(parents=True, exist_ok=True)
     for name, target in DEMO_STEPS:
         mod, fn = target.split(":")
@@ -43,7 +45,9 @@ def main(args) -> int:
 
 
 def main_solver_demo(args) -> int:
-    solver_demo(Path(args.out))
+    from ._io import check_out_dir
+
+    solver_demo(check_out_dir(args.out, "--out"))
     return 0
 
 

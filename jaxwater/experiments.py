@@ -10,7 +10,7 @@ for the large capsule): peak depth, steady sag at rest, settling time after the 
 the largest count of flipped (inverted) triangles, the steepest slope, and the body's path.
 
 ``jaxwater experiments [--out DIR]`` prints the table and writes ``experiments.json``,
-``experiments.csv`` and ``experiments.png`` (atomically).
+``experiments.csv`` and ``experiments.png`` (atomically, as one set).
 
 What the rule causes (measured; tests/test_experiments.py holds each claim). The paper's
 project re-casts the push point on the deformed surface every step (hit point + hit normal *
@@ -58,7 +58,7 @@ import numpy as np
 
 from . import metrics
 from ._collider import raycast_down
-from ._io import atomic_path, write_json, write_text
+from ._io import atomic_path, output_set, write_json, write_text
 from .scene import Controls, Scene, body_arrays, paper_pool, simulate, water_vertices
 
 __all__ = [
@@ -384,20 +384,21 @@ def format_table(results) -> str:
 
 
 def write_results(results, out: Path) -> dict[str, Path]:
-    """Write experiments.json, experiments.csv and experiments.png into ``out`` (atomic)."""
+    """Write experiments.json, experiments.csv and experiments.png into ``out`` as one set
+    (`jaxwater._io.output_set`: after a kill the three are all old or all new)."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "json": write_json(out / "experiments.json", [r.to_json() for r in results]),
-    }
     buf = io.StringIO()
     rows = [r.row() for r in results]
     wr = csv.DictWriter(buf, fieldnames=list(rows[0]))
     wr.writeheader()
     wr.writerows(rows)
-    paths["csv"] = write_text(out / "experiments.csv", buf.getvalue())
-    paths["png"] = _plot(results, out / "experiments.png")
-    return paths
+    with output_set(out) as s:
+        paths = {
+            "json": write_json(s.path("experiments.json"), [r.to_json() for r in results]),
+            "csv": write_text(s.path("experiments.csv"), buf.getvalue()),
+            "png": _plot(results, s.path("experiments.png")),
+        }
+    return {k: s.final(p) for k, p in paths.items()}
 
 
 def _plot(results, path: Path) -> Path:
@@ -453,6 +454,14 @@ def register(parser) -> None:
 
 
 def main(args) -> int:
+    from ._io import check_out_dir
+
+    check_out_dir(args.out, "--out")
+    for name in args.only or ():
+        if name not in EXPERIMENTS:
+            raise ValueError(
+                f"--only {name!r}: not an experiment; choose from {', '.join(EXPERIMENTS)}"
+            )
     if args.study:
         rows = inversion_study()
         table = format_study(rows)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import compare, experiments, scene
-from ._io import write_text
+from ._io import output_set, write_text
 from .render import Camera, CloseUp, Frame, Renderer, Ripples, Style, save_mp4, save_png
 
 __all__ = ["close_up_frame", "example_scene", "frame", "render_close_up", "render_experiments"]
@@ -63,7 +63,38 @@ def register(parser) -> None:
     )
 
 
+def _in_range(option: str, v: float, lo: float, hi: float, unit: str, lo_open=True) -> None:
+    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
+    if not ok:
+        raise ValueError(
+            f"{option} must be in {'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}; got {v:g}"
+        )
+
+
+def validate(args) -> None:
+    """Check every argument of ``jaxwater render`` before anything is simulated or written."""
+    from ._io import check_out_dir
+    from .render._renderer import MAX_SIZE
+
+    for option, v in (("--width", args.width), ("--height", args.height)):
+        if not 16 <= v <= MAX_SIZE:
+            raise ValueError(f"{option} must be in 16..{MAX_SIZE} pixels; got {v}")
+    duration = experiments.player_path().n_steps * experiments.DT
+    _in_range("--time", args.time, 0.0, duration, "seconds (the experiments' length)")
+    _in_range("--mp4-seconds", args.mp4_seconds, 0.0, duration, "seconds (the experiments' length)")
+    _in_range("--fps", args.fps, 0.0, 240.0, "frames per second")
+    if args.mp4_seconds * args.fps < 2:
+        raise ValueError(
+            f"--mp4-seconds x --fps must give at least 2 frames; got {args.mp4_seconds:g} x {args.fps:g}"
+        )
+    if not 2 <= args.colors <= 256:
+        raise ValueError(f"--colors must be in 2..256; got {args.colors}")
+    _in_range("--seconds", args.seconds, 0.0, 60.0, "seconds")
+    check_out_dir(args.out, "--out")
+
+
 def main(args) -> int:
+    validate(args)
     if args.what == "close-up":
         render_close_up(
             Path(args.out),
@@ -246,12 +277,14 @@ def render_experiments(
         raise ValueError(f"--time must be >= 0 seconds; got {moment}")
     if not (math.isfinite(mp4_seconds) and 0 < mp4_seconds <= 60):
         raise ValueError(f"--mp4-seconds must be in (0, 60]; got {mp4_seconds}")
+    if not (math.isfinite(fps) and 0 < fps <= 240):  # before any PNG is written
+        raise ValueError(f"--fps must be in (0, 240] frames per second; got {fps}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     table, source = _experiments(), "jaxwater.experiments"
     t0 = time.perf_counter()
     stills = {}
-    with Renderer(width, height) as r:
+    # one set (jaxwater._io.output_set): a killed run leaves the old renders, never a mix
+    with output_set(out) as stage, Renderer(width, height) as r:
         for name, spring, large in tqdm(table, desc="experiments", unit="still", disable=quiet):
             stills[name] = (spring, large, _still(r, name, moment))
         files = {}
@@ -263,12 +296,12 @@ def render_experiments(
                 ["(a) small body, m = 1", "(b) large body, m = 2"],
                 title=f"Figure {fig}: spring {spring:g}, t = {moment:g} s",
             )
-            files[stem] = save_png(out / f"{stem}.png", m, colors=colors)
+            files[stem] = save_png(stage.path(f"{stem}.png"), m, colors=colors)
         order = [(s, big) for big in (False, True) for s in (10.0, 20.0, 40.0)]
         labels = [f"spring {s:g}, {'large' if big else 'small'}" for s, big in order]
         six = [by[k] for k in order]
         files["all_six"] = save_png(
-            out / "all_six.png",
+            stage.path("all_six.png"),
             compare.montage(
                 six, labels, grid=(2, 3), title=f"All six experiments, t = {moment:g} s"
             ),
@@ -280,17 +313,21 @@ def render_experiments(
         n = max(2, int(round(mp4_seconds * fps)))
         times = [(k + 1) / fps for k in range(n)]
         video = r.render_frames(_frames(name20, times, Ripples(seed=0)))
-        files["pool_spring20"] = save_mp4(out / "pool_spring20.mp4", video, fps=fps, total=n)
-    near = None
-    if close_up:
-        near = render_close_up(out, width, height, close_up_seconds, quiet=True)
-        files.update(near["files"])
-    seconds = time.perf_counter() - t0
-    table_md = compare.ssim_table(ssim, labels)
-    files["readme"] = write_text(
-        out / "README.md",
-        _index(files, table_md, ssim, source, moment, width, height, mp4_seconds, fps, near),
-    )
+        files["pool_spring20"] = save_mp4(stage.path("pool_spring20.mp4"), video, fps=fps, total=n)
+        near = None
+        if close_up:
+            near = render_close_up(stage.stage, width, height, close_up_seconds, quiet=True)
+            stage.path("close_up_dent.png")
+            files.update(near["files"])
+        seconds = time.perf_counter() - t0
+        table_md = compare.ssim_table(ssim, labels)
+        files["readme"] = write_text(
+            stage.path("README.md"),
+            _index(files, table_md, ssim, source, moment, width, height, mp4_seconds, fps, near),
+        )
+    files = {k: stage.final(p) for k, p in files.items()}
+    if near is not None:
+        near["files"] = {k: stage.final(p) for k, p in near["files"].items()}
     if not quiet:
         print(f"rendered {len(stills)} experiments with {source} in {seconds:.1f} s")
         print(table_md)

@@ -25,11 +25,21 @@ def register(parser) -> None:
         metavar="NAME=VALUE",
         help="start value of a free parameter (repeat for each); default: closed-form start",
     )
+    parser.add_argument(
+        "--data",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="a folder the targets' curve files may also come from (repeat for more); a "
+        "curve is otherwise read only from inside its target's folder",
+    )
     parser.add_argument("--no-cache", action="store_true", help="no persistent JAX cache")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def _parse_start(items: list[str]) -> dict[str, float] | None:
+    import math
+
     if not items:
         return None
     out = {}
@@ -41,7 +51,40 @@ def _parse_start(items: list[str]) -> dict[str, float] | None:
             out[name.strip()] = float(val)
         except ValueError:
             raise ValueError(f"--start {name}: {val!r} is not a number") from None
+        if not math.isfinite(out[name.strip()]):
+            raise ValueError(f"--start {name}: must be finite; got {val!r}")
     return out
+
+
+def check_start(start: dict[str, float], target, source: str) -> None:
+    """Refuse a start value of a parameter that is not free or lies outside its bound, as
+    the TOML's ``[start]`` is refused."""
+    unknown = set(start) - set(target.free)
+    if unknown:
+        raise ValueError(
+            f"--start {', '.join(sorted(unknown))}: not a free parameter of "
+            f"{source} (free: {', '.join(target.free)})"
+        )
+    for k, x in start.items():
+        lo, hi = target.free[k]
+        if not lo <= x <= hi:
+            raise ValueError(
+                f"--start {k}={x:g} is outside the bound [{lo:g}, {hi:g}] of [free] {k} in {source}"
+            )
+
+
+def check_outputs(args) -> list[Path]:
+    """The result file of each target (--out or TARGET.json) and --plot, checked writable
+    before the fit runs."""
+    from .._io import check_out_file
+
+    outs = [Path(args.out) if args.out else Path(p).with_suffix(".json") for p in args.targets]
+    for o in outs:
+        check_out_file(o, "--out" if args.out else "result file")
+        check_out_file(o.with_suffix(".failed.json"), "--out" if args.out else "result file")
+    if args.plot:
+        check_out_file(args.plot, "--plot")
+    return outs
 
 
 def main(args) -> int:
@@ -49,22 +92,20 @@ def main(args) -> int:
 
     if len(args.targets) > 1 and (args.out or args.plot or args.start):
         raise ValueError("--out, --plot and --start take one target; give one TARGET.toml")
-    if not args.no_cache:
-        _cache.enable_compilation_cache()
-    targets = [_targets.load_target(p) for p in args.targets]
+    for d in args.data:
+        if not Path(d).is_dir():
+            raise NotADirectoryError(f"--data {d} is not a folder")
+    targets = [_targets.load_target(p, curve_dirs=args.data) for p in args.targets]
+    outs = check_outputs(args)
     start = _parse_start(args.start)
     if start is not None:
-        unknown = set(start) - set(targets[0].free)
-        if unknown:
-            raise ValueError(
-                f"--start {', '.join(sorted(unknown))}: not a free parameter of "
-                f"{args.targets[0]} (free: {', '.join(targets[0].free)})"
-            )
+        check_start(start, targets[0], str(args.targets[0]))
         start = {**{k: v for k, v in targets[0].start.items()}, **start}
+    if not args.no_cache:
+        _cache.enable_compilation_cache()
     results = _solve.fit_batch(targets, None if start is None else [start], progress=not args.quiet)
     failed = 0
-    for path, r in zip(args.targets, results):
-        out = Path(args.out) if args.out else Path(path).with_suffix(".json")
+    for out, r in zip(outs, results):
         written = _result.save_result(r, out)
         print(r.table())
         print(f"  result: {written}" + ("" if r.success else f" ({out} left as it was)"))

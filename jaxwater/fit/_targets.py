@@ -8,7 +8,10 @@ one, the line.
 from __future__ import annotations
 
 import csv
+import errno
+import io
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -17,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .._io import read_text
 from .._water import largest_stable_dt
 from ._curve_metrics import METRICS
 from ._settling import KINDS, SHAPES, TEST_PUSHES, SettlingTest
@@ -179,20 +183,68 @@ def _number(v, where: str) -> float:
     return v
 
 
+def resolve_curve(name: str, base: Path, curve_dirs=(), where: str = "curve") -> Path:
+    """The curve file ``name`` of a target in folder ``base``: relative to ``base`` (or to
+    one of ``curve_dirs``, folders the user named), and after following links inside one of
+    them. A target file is something people share: a curve outside those folders is refused
+    (and never read), so a look cannot make jaxwater read ``../../etc/passwd``."""
+    roots = [Path(base)] + [Path(d) for d in curve_dirs]
+    tried = []
+    for root in roots:
+        cand = root / name
+        tried.append(cand)
+        if os.path.islink(cand) or cand.exists():
+            break
+    else:
+        raise FileNotFoundError(
+            f"{where}: curve file {name} does not exist in {' or '.join(map(str, roots))}"
+        )
+    try:
+        real = cand.resolve(strict=True)
+    except (RuntimeError, OSError):  # a symlink loop (RuntimeError on Python 3.11) or dangling
+        if os.path.islink(cand) and not os.path.exists(cand):
+            kind = "a symlink loop" if _is_loop(cand) else "a link to nothing"
+            raise ValueError(f"{where}: curve file {cand} is {kind}") from None
+        raise
+    inside = [r for r in roots if real.is_relative_to(r.resolve())]
+    if not inside:
+        raise ValueError(
+            f"{where}: curve file {name} lies outside the target's folder {roots[0]}"
+            + (f" and --data {', '.join(map(str, roots[1:]))}" if len(roots) > 1 else "")
+            + "; put it there, or name its folder with --data DIR"
+        )
+    if real.is_dir():
+        raise IsADirectoryError(f"{where}: curve file {cand} is a folder, not a CSV file")
+    return real
+
+
+def _is_loop(p: Path) -> bool:
+    try:
+        os.stat(p)
+    except OSError as e:
+        return e.errno == errno.ELOOP
+    return False
+
+
 def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a curve CSV with a header naming columns ``t`` (seconds) and ``depth`` (world units).
 
-    Extra columns are ignored. Errors name the file and the line: missing columns, a value
-    that is not a number, NaN or infinity, times that do not strictly increase.
+    Extra columns are ignored. Errors name the file and the line (never the file's
+    contents): missing columns, a value that is not a number, NaN or infinity, times that do
+    not strictly increase, a file that is not UTF-8.
 
     Returns:
         (t, depth) float64 arrays of one length >= 3.
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"curve file {path} is a folder, not a CSV file")
+    if os.path.islink(path) and not path.exists():
+        kind = "a symlink loop" if _is_loop(path) else "a link to nothing"
+        raise ValueError(f"curve file {path} is {kind}")
     if not path.is_file():
         raise FileNotFoundError(f"curve file {path} does not exist")
-    with path.open(newline="") as f:
-        rows = list(csv.reader(f))
+    rows = list(csv.reader(io.StringIO(read_text(path, "curve file"), newline="")))
     rows = [(i, r) for i, r in enumerate(rows, start=1) if r and not r[0].lstrip().startswith("#")]
     if not rows:
         raise ValueError(f"{path}: the curve file is empty (need a header 't,depth')")
@@ -202,7 +254,7 @@ def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if missing:
         raise ValueError(
             f"{path}, line {hline}: missing column(s) {', '.join(missing)} in the header "
-            f"{header!r} (need columns t, depth)"
+            f"(need columns t, depth)"
         )
     it, idep = names.index("t"), names.index("depth")
     t, y = [], []
@@ -213,13 +265,9 @@ def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             try:
                 v = float(r[i])
             except ValueError:
-                raise ValueError(
-                    f"{path}, line {line}: column {col} is not a number: {r[i]!r}"
-                ) from None
+                raise ValueError(f"{path}, line {line}: column {col} is not a number") from None
             if not math.isfinite(v):
-                raise ValueError(
-                    f"{path}, line {line}: column {col} is {r[i].strip()} (not finite)"
-                )
+                raise ValueError(f"{path}, line {line}: column {col} is {v} (not finite)")
             out.append(v)
         if len(t) >= 2 and t[-1] <= t[-2]:
             raise ValueError(
@@ -230,7 +278,7 @@ def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(t), np.asarray(y)
 
 
-def load_target(path: str | Path) -> Target:
+def load_target(path: str | Path, curve_dirs=()) -> Target:
     """Read and check a target TOML file (format: ``fitting/README.md``).
 
     Raises:
@@ -241,16 +289,19 @@ def load_target(path: str | Path) -> Target:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"target file {path} does not exist")
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path, "target file")
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"{path}: not valid TOML: {e}") from None
-    return target_from_dict(raw, path=path, text=text)
+    return target_from_dict(raw, path=path, text=text, curve_dirs=curve_dirs)
 
 
-def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Target:
-    """Check a target given as a dict with the TOML file's structure (see `load_target`)."""
+def target_from_dict(raw: dict, path: Path | None = None, text: str = "", curve_dirs=()) -> Target:
+    """Check a target given as a dict with the TOML file's structure (see `load_target`).
+
+    A curve file is looked up inside the target's folder (or the working folder without a
+    path) and ``curve_dirs`` only (`resolve_curve`)."""
     base = path.parent if path is not None else Path.cwd()
     for k, v in raw.items():
         if k in _SECTIONS:
@@ -381,7 +432,7 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
             raise ValueError(f"{w}: give either a curve or metrics, not both")
         if not isinstance(tg["curve"], str):
             raise ValueError(f"{w}: must be a CSV path relative to the target file")
-        curve = load_curve(base / tg["curve"])
+        curve = load_curve(resolve_curve(tg["curve"], base, curve_dirs, w))
         if curve[0][-1] > test.duration + 1e-9:
             raise ValueError(
                 f"{w}: the curve lasts {curve[0][-1]:g} s, longer than [test] duration "

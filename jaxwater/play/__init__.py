@@ -154,6 +154,13 @@ def validate(args) -> tuple[PlayConfig, dict]:
             "--quit-after", args.quit_after, 0.0, 86400.0, "seconds", lo_open=True
         )
     opts["headless"] = headless
+    from .._io import check_out_dir, check_out_file
+
+    if headless:
+        check_out_dir(args.out, "--out")
+    check_out_dir(args.shots, "--shots")
+    if args.state_file:
+        check_out_file(args.state_file, "--state-file")
     config = PlayConfig(
         preset=args.preset,
         spring=spring,

@@ -63,17 +63,16 @@ def enable_compile_cache() -> str | None:
     """
     import jax
 
-    from jaxwater.fit._cache import cache_disabled, default_cache_dir
+    from jaxwater.fit._cache import cache_disabled, default_cache_dir, usable_cache_dir
 
     if os.environ.get("JAX_COMPILATION_CACHE_DIR") or jax.config.jax_compilation_cache_dir:
         return jax.config.jax_compilation_cache_dir
     if cache_disabled():
         return None
-    where = str(default_cache_dir())
-    try:
-        os.makedirs(where, exist_ok=True)
-    except OSError:
-        return None  # read-only home: compile every launch, as without a cache
+    folder = usable_cache_dir(default_cache_dir())
+    if folder is None:
+        return None  # one warning said why: compile every launch, as without a cache
+    where = str(folder)
     jax.config.update("jax_compilation_cache_dir", where)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     return where
