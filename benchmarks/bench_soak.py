@@ -50,7 +50,7 @@ def random_controls(rng: np.random.Generator, n: int) -> S.Controls:
     return S.Controls(move, points, forces)
 
 
-def _stats(state: S.SceneState, bodies=None) -> tuple[int, float, float]:
+def _stats(state: S.SceneState, bodies=None) -> tuple[int, float, float, int]:
     """Non-finite values (the final state and every step's bodies), the fastest body over
     every step of the chunk, the fastest vertex at its end."""
     leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves((state, bodies))]
@@ -59,11 +59,12 @@ def _stats(state: S.SceneState, bodies=None) -> tuple[int, float, float]:
     vw = np.asarray(state.water.velocity)
     body = float(np.nanmax(np.linalg.norm(vb, axis=-1)))
     water = float(np.nanmax(np.linalg.norm(vw, axis=-1)))
-    return nan, body, water
+    return nan, body, water, int(np.count_nonzero(np.asarray(state.bodies.active)))
 
 
 def soak(n_steps: int = N_STEPS, seed: int = SEED):
-    """Rows (step, t, non-finite values, max body speed, max vertex speed, RSS MiB, s)."""
+    """Rows (step, t, non-finite values, max body speed, max vertex speed, active bodies,
+    RSS MiB, s)."""
     from tqdm.auto import tqdm
 
     scene = sixteen_bodies()
@@ -75,11 +76,9 @@ def soak(n_steps: int = N_STEPS, seed: int = SEED):
     for k in tqdm(range(n_steps // CHUNK), desc="soak", unit="chunk"):
         controls = random_controls(rng, CHUNK)
         state, (bodies, _) = S.simulate(scene, controls, state=state, record="bodies")
-        nan, body, water = _stats(state, bodies)
+        stats = _stats(state, bodies)
         rss = proc.memory_info().rss / 2**20
-        rows.append(
-            ((k + 1) * CHUNK, float(state.t), nan, body, water, rss, time.perf_counter() - t0)
-        )
+        rows.append(((k + 1) * CHUNK, float(state.t), *stats, rss, time.perf_counter() - t0))
     return rows
 
 
@@ -95,9 +94,12 @@ def plot(rows, path: Path) -> Path:
     axes[0].set(xlabel="step", ylabel="non-finite values", title="NaN / inf in the state")
     axes[1].plot(a[:, 0], a[:, 3], label="fastest body")
     axes[1].plot(a[:, 0], a[:, 4], label="fastest vertex")
-    axes[1].set(xlabel="step", ylabel="speed (units / s)", title="Max speed after each chunk")
+    axes[1].plot(a[:, 0], a[:, 5], ":", color="0.4", label="active bodies (count)")
+    axes[1].set(
+        xlabel="step", ylabel="speed (units / s)", title="Max speed in each chunk of 2000 steps"
+    )
     axes[1].legend(fontsize=8)
-    axes[2].plot(a[:, 0], a[:, 5], ".-")
+    axes[2].plot(a[:, 0], a[:, 6], ".-")
     axes[2].set(xlabel="step", ylabel="RSS (MiB)", title="Resident memory")
     fig.suptitle(
         f"Soak: paper pool, 16 bodies, {int(a[-1, 0]):,} steps of random controls (seed {SEED})"
@@ -123,15 +125,15 @@ def main() -> list:
     print("|---:|---:|---:|---:|---:|---:|---:|")
     picks = sorted({0, 1, len(rows) // 4, len(rows) // 2, 3 * len(rows) // 4, len(rows) - 1})
     for i in picks:
-        s, t, nan, vb, vw, rss, w = rows[i]
-        print(f"| {s:,} | {t:.0f} | {nan} | {vb:.2f} | {vw:.2f} | {rss:.0f} | {w:.0f} |")
+        s, t, nan, vb, vw, act, rss, w = rows[i]
+        print(f"| {s:,} | {t:.0f} | {nan} | {vb:.2f} | {vw:.2f} | {act} | {rss:.0f} | {w:.0f} |")
     a = np.array(rows, dtype=float)
-    after = a[2:, 5] if len(a) > 2 else a[:, 5]  # from the second chunk on: compiled and warm
+    after = a[2:, 6] if len(a) > 2 else a[:, 6]  # from the second chunk on: compiled and warm
     print(
         f"\nnon-finite values in any chunk: {int(a[:, 2].max())}; fastest body over the run "
         f"{a[1:, 3].max():.2f} units/s, fastest vertex {a[1:, 4].max():.2f}; RSS after the "
         f"first chunks {after[0]:.0f} MiB, at the end {after[-1]:.0f} MiB "
-        f"({after[-1] - after[0]:+.0f} MiB); {N_STEPS / a[-1, 6]:.0f} steps/s overall. {steal}"
+        f"({after[-1] - after[0]:+.0f} MiB); {N_STEPS / a[-1, 7]:.0f} steps/s overall. {steal}"
     )
     print(f"plot: {plot(rows, OUT)}")
     return rows
