@@ -466,9 +466,13 @@ def main(args) -> int:
         rows = inversion_study()
         table = format_study(rows)
         print(table)
-        out = Path(args.out)
-        print(f"json: {write_json(out / 'inversion_study.json', rows)}")
-        print(f"md: {write_text(out / 'inversion_study.md', table + chr(10))}")
+        with output_set(Path(args.out)) as s:  # the JSON and the table: one set
+            written = {
+                "json": write_json(s.path("inversion_study.json"), rows),
+                "md": write_text(s.path("inversion_study.md"), table + chr(10)),
+            }
+        for k, p in written.items():
+            print(f"{k}: {s.final(p)}")
         return 0
     results = run_all(args.only, push_mode=args.mode, waves=args.waves)
     print(format_table(results))

@@ -77,8 +77,8 @@ def validate(args) -> None:
     from .render._renderer import MAX_SIZE
 
     for option, v in (("--width", args.width), ("--height", args.height)):
-        if not 16 <= v <= MAX_SIZE:
-            raise ValueError(f"{option} must be in 16..{MAX_SIZE} pixels; got {v}")
+        if not 1 <= v <= MAX_SIZE:
+            raise ValueError(f"{option} must be in 1..{MAX_SIZE} pixels; got {v}")
     duration = experiments.player_path().n_steps * experiments.DT
     _in_range("--time", args.time, 0.0, duration, "seconds (the experiments' length)")
     _in_range("--mp4-seconds", args.mp4_seconds, 0.0, duration, "seconds (the experiments' length)")
