@@ -460,7 +460,7 @@ def main(args) -> int:
     for name in args.only or ():
         if name not in EXPERIMENTS:
             raise ValueError(
-                f"--only {name!r}: not an experiment; choose from {', '.join(EXPERIMENTS)}"
+                f"--only: unknown experiment {name!r}; choose from {', '.join(EXPERIMENTS)}"
             )
     if args.study:
         rows = inversion_study()

@@ -47,7 +47,7 @@ damping = [0.5, 30.0]
 """
 
 RENDER = ["render", "experiments", "--width", "64", "--height", "36", "--colors", "16"]
-RENDER += ["--mp4-seconds", "0.2", "--fps", "10", "--no-close-up"]
+RENDER += ["--mp4-seconds", "0.2", "--no-close-up"]
 EXPERIMENTS = ["experiments", "--only", "spring20_small"]
 
 pytestmark = pytest.mark.slow
@@ -201,8 +201,8 @@ def test_kill_render_experiments(tmp_path, cache):
         "README.md",
     ]
     _kill_and_check(
-        RENDER + ["--out", "r", "--time", "2.0"],
-        RENDER + ["--out", "r"],
+        RENDER + ["--out", "r", "--time", "2.0", "--fps", "10"],  # every file differs
+        RENDER + ["--out", "r", "--fps", "15"],
         tmp_path / "r",
         names,
         tmp_path,
