@@ -1,13 +1,14 @@
 """kill -9 at random moments: `jaxwater fit`, `jaxwater experiments` and `jaxwater render
 experiments` leave every output set whole, old or new, and no temporary behind.
 
-For each command: a complete run with one set of arguments makes the OLD set; then
-``KILLS`` runs with other arguments (the NEW set) are killed (SIGKILL to the process group,
-ffmpeg included) at seeded random moments within the length of the complete run; after each
-kill the folder is recovered as the next run would do first (`jaxwater._io.recover`) and
-every file of the set must be the old one, or every file the new one, never a mix, and no
-hidden temporary (``.NAME.jwtmp-*``, ``.jwset-*``) may be left. A last run completes and
-its files are the new set; every new set a killed run left reads as whole files.
+For each command two argument lists make sets that differ in every file. A complete run
+makes the first set; then ``KILLS`` runs, each writing the set other than the one in
+place, are killed (SIGKILL to the process group, ffmpeg included) at seeded random moments
+within the length of the complete run. After each kill the folder is recovered as the next
+run would do first (`jaxwater._io.recover`): every file of the set must be the old one, or
+every file the new one (then each reads as a whole JSON, PNG, MP4 or text), never a mix,
+and no hidden temporary (``.NAME.jwtmp-*``, ``.jwset-*``) may be left. A last run
+completes, with the same checks.
 
 Costly by nature (each process imports JAX): the sizes are tiny, the kills of one command
 share one JAX compilation cache folder, and ``JAXWATER_KILLS`` (default 10) sets the number
@@ -127,39 +128,44 @@ def _hidden(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.rglob(".*"))
 
 
-def _kill_and_check(old_args, new_args, out: Path, names, cwd, cache, seed):
-    """The whole protocol of the module docstring for one command."""
-    duration = _complete(old_args, cwd, cache)
-    old = _hashes(out, names)
-    assert None not in old.values() and _hidden(out) == []
+def _kill_and_check(a_args, b_args, out: Path, names, cwd, cache, seed):
+    """The whole protocol of the module docstring for one command: ``a_args`` and ``b_args``
+    make sets that differ in every file; each killed run writes the set other than the one
+    in place, so each kill either leaves the set as it was or replaces every file of it."""
+    duration = _complete(a_args, cwd, cache)
+    current, label = _hashes(out, names), "a"
+    assert None not in current.values() and _hidden(out) == []
     rng = random.Random(seed)
     seen = []
     for _ in range(KILLS):
         when = rng.uniform(0.0, 1.1 * duration)
-        _kill_at(new_args, cwd, cache, when)
+        _kill_at(b_args if label == "a" else a_args, cwd, cache, when)
         recover(out)
         now = _hashes(out, names)
         assert None not in now.values(), (
             f"a file of the set is missing after a kill at {when:.2f} s"
         )
-        is_old = [now[n] == old[n] for n in names]
-        assert all(is_old) or not any(is_old), (
+        same = [now[n] == current[n] for n in names]
+        assert all(same) or not any(same), (
             f"a mixed set after a kill at {when:.2f} s: "
-            f"old {[n for n, o in zip(names, is_old) if o]}, "
-            f"new {[n for n, o in zip(names, is_old) if not o]}"
+            f"as before {[n for n, o in zip(names, same) if o]}, "
+            f"new {[n for n, o in zip(names, same) if not o]}"
         )
         assert _hidden(out) == [], f"left behind after a kill at {when:.2f} s: {_hidden(out)}"
-        if not any(is_old):  # the killed run got to commit: its set is whole
+        if not any(same):  # the killed run got to its commit: its set is whole
             for n in names:
                 _whole(out / n)
-        seen.append("old" if all(is_old) else "new")
-    _complete(new_args, cwd, cache)
-    new = _hashes(out, names)
+            label = "b" if label == "a" else "a"
+        seen.append(f"{when:.1f} s: {'old' if all(same) else 'new'}")
+        current = now
+    _complete(b_args if label == "a" else a_args, cwd, cache)
+    final = _hashes(out, names)
     assert _hidden(out) == []
-    assert all(new[n] != old[n] for n in names)  # the two sets are told apart file by file
+    assert all(final[n] != current[n] for n in names)  # the two sets differ file by file
     for n in names:
         _whole(out / n)
-    print(f"{KILLS} kills within {1.1 * duration:.1f} s: the set was {seen}")
+    print(f"{KILLS} kills within {1.1 * duration:.1f} s, the set after each: {seen}")
+    assert "old" in " ".join(seen) or KILLS < 3  # some kills landed before a commit
     return seen
 
 
