@@ -70,6 +70,7 @@ __all__ = [
     "player_path",
     "run_all",
     "run_experiment",
+    "surface_measures",
 ]
 
 EXPERIMENTS: tuple[str, ...] = (
@@ -235,33 +236,60 @@ def _depth_under(scene: Scene, water: np.ndarray, pos: np.ndarray, body_index: i
     )
 
 
+def surface_measures(triangles, rest, spacing, shape, water, xp=np):
+    """Flipped triangles, steepest slope and roughness of rest + displacement frames.
+
+    The Figure 5 study's measures of the surface, written once over an array namespace:
+    NumPy here, `jax.numpy` inside a sweep's compiled rollout.
+
+    Args:
+        triangles: (T, 3) vertex indices. rest: (V, 3) rest positions. spacing: grid
+            spacing (world units). shape: (nx, nz) vertices of the grid.
+        water: (..., V, 3) displacements (any leading axes: frames).
+        xp: the array namespace (``numpy`` or ``jax.numpy``).
+
+    Returns:
+        (flipped, slope, roughness), each of shape (...): triangles whose normal has y <= 0
+        (inverted), the steepest face slope (degrees), and the RMS of the discrete
+        Laplacian of the heights over the grid's interior (1 / world units; 0 for a plane).
+    """
+    p = rest + water
+    a, b, c = (xp.take(p, triangles[:, i], axis=-2) for i in range(3))
+    n = xp.cross(b - a, c - a)
+    ny = n[..., 1]
+    flipped = xp.sum(ny <= 0.0, axis=-1)
+    cos = xp.clip(xp.abs(ny) / xp.maximum(xp.linalg.norm(n, axis=-1), 1e-12), 0.0, 1.0)
+    slope = xp.degrees(xp.arccos(xp.min(cos, axis=-1)))
+    nx, nz = shape
+    hgt = water[..., 1].reshape(water.shape[:-2] + (nx, nz))
+    lap = (
+        hgt[..., 2:, 1:-1]
+        + hgt[..., :-2, 1:-1]
+        + hgt[..., 1:-1, 2:]
+        + hgt[..., 1:-1, :-2]
+        - 4.0 * hgt[..., 1:-1, 1:-1]
+    ) / (spacing * spacing)
+    rough = xp.sqrt(xp.mean(lap * lap, axis=(-2, -1)))
+    return flipped, slope, rough
+
+
+def _surface(scene: Scene, water: np.ndarray):
+    m = scene.mesh
+    return surface_measures(
+        np.asarray(m.triangles), np.asarray(m.rest), m.spacing, m.shape, water, np
+    )
+
+
 def _mesh_metrics(scene: Scene, water: np.ndarray):
     """(T,) flipped triangles and steepest slope (degrees) of rest + displacement frames."""
-    tri = np.asarray(scene.mesh.triangles)
-    p = np.asarray(scene.mesh.rest)[None] + water  # (T, V, 3)
-    a, b, c = p[:, tri[:, 0]], p[:, tri[:, 1]], p[:, tri[:, 2]]
-    n = np.cross(b - a, c - a)
-    ny = n[..., 1]
-    flipped = np.sum(ny <= 0.0, axis=1)
-    cos = np.clip(np.abs(ny) / np.maximum(np.linalg.norm(n, axis=-1), 1e-12), 0.0, 1.0)
-    slope = np.degrees(np.arccos(np.min(cos, axis=1)))
+    flipped, slope, _ = _surface(scene, water)
     return flipped.astype(int), slope
 
 
 def _roughness(scene: Scene, water: np.ndarray) -> np.ndarray:
     """(T,) RMS of the discrete Laplacian of the heights (rest + displacement) over the
     grid's interior, per frame (units^-1: height curvature; 0 for a plane)."""
-    nx, nz = scene.mesh.shape
-    hgt = water[:, :, 1].reshape(-1, nx, nz)
-    h = scene.mesh.spacing
-    lap = (
-        hgt[:, 2:, 1:-1]
-        + hgt[:, :-2, 1:-1]
-        + hgt[:, 1:-1, 2:]
-        + hgt[:, 1:-1, :-2]
-        - 4.0 * hgt[:, 1:-1, 1:-1]
-    ) / (h * h)
-    return np.sqrt(np.mean(lap * lap, axis=(1, 2)))
+    return _surface(scene, water)[2]
 
 
 def run_experiment(

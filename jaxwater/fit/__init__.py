@@ -9,8 +9,8 @@ One concept per module: ``_settling`` (the scripted tests and their probe curve)
 ``_curve_metrics`` (metrics of a curve in JAX, exact and smooth), ``_targets`` (target looks
 from TOML), ``_closed_form`` (the start), ``_solve`` (the optimistix solve), ``_result``
 (`FitResult`, its table and JSON), ``_looks`` (where the shipped looks are), ``_plot``,
-``_cache`` (JAX's persistent compilation
-cache) and ``_cli``.
+``_cache`` (JAX's persistent compilation cache), ``_sweep`` (look atlases: `sweep` over a
+parameter grid, sharded over every device JAX sees) and ``_cli``.
 
 Names load on first use (``jaxwater fit --help`` and the CLI parser stay light: optimistix,
 scipy and matplotlib are imported only when a fit or a plot runs).
@@ -37,6 +37,10 @@ _EXPORTS = {
     "fit": "._solve",
     "fit_batch": "._solve",
     "fit_surface": "._waves",
+    "Atlas": "._sweep",
+    "grid_axes": "._sweep",
+    "load_atlas": "._sweep",
+    "sweep": "._sweep",
     "landscape": "._plot",
     "plot_curve": "._plot",
     "plot_landscape": "._plot",
@@ -79,6 +83,10 @@ if TYPE_CHECKING:  # static tools see the real names
     from ._settling import probe_curve_np as probe_curve_np
     from ._solve import fit as fit
     from ._solve import fit_batch as fit_batch
+    from ._sweep import Atlas as Atlas
+    from ._sweep import grid_axes as grid_axes
+    from ._sweep import load_atlas as load_atlas
+    from ._sweep import sweep as sweep
     from ._targets import PARAMS as PARAMS
     from ._targets import TOLERANCES as TOLERANCES
     from ._targets import Target as Target

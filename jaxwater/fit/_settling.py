@@ -216,13 +216,17 @@ def _resting_state(params: WaterParams, mesh: Mesh, push: str, force) -> WaterSt
     return WaterState(displacement=u, velocity=jnp.zeros_like(u))
 
 
-def _probe_rollout(params, mesh, state0, forces, n_steps, idx, push, checked):
+def _probe_rollout(
+    params, mesh, state0, forces, n_steps, idx, push, checked, record=None, record_every=1
+):
     """The y displacement of vertex ``idx`` after each step, full mesh, the water step itself.
 
     forces: (n_steps,) newtons per step of one push at the pool centre, made as ``push``
     says ("fixed": at the rest surface, normal up; "recast": ray cast on the deformed
     surface every step), or None for no push. JAX differentiates the scan (forward mode for
-    the fit's Jacobian, reverse mode too).
+    the fit's Jacobian, reverse mode too). With ``record`` (a function of the (V, 3)
+    displacement), returns (ys, records): records after every ``record_every``-th step,
+    stacked (n_steps // record_every of them).
     """
     # The pushes are made here from finite values, so only the parameters need checks.
     params = _checked(params) if checked else params
@@ -240,9 +244,26 @@ def _probe_rollout(params, mesh, state0, forces, n_steps, idx, push, checked):
         rows = _step_rows(params, rest, rows, pushes_of(rows, f))
         return rows, rows[1][idx]
 
-    xs = None if forces is None else jnp.broadcast_to(jnp.asarray(forces, ft), (n_steps,))
-    _, ys = lax.scan(body, _to_rows(state0), xs, length=n_steps)
-    return ys
+    if forces is None:
+        xs = jnp.zeros((n_steps,), ft)
+    else:
+        xs = jnp.broadcast_to(jnp.asarray(forces, ft), (n_steps,))
+    if record is None:
+        _, ys = lax.scan(body, _to_rows(state0), xs, length=n_steps)
+        return ys
+
+    def block(rows, fs):  # record_every steps, then one record
+        rows, ys = lax.scan(body, rows, fs)
+        return rows, (ys, record(_from_rows(rows).displacement))
+
+    nb = n_steps // record_every
+    head = xs[: nb * record_every].reshape(nb, record_every)
+    rows, (ys, recs) = lax.scan(block, _to_rows(state0), head)
+    ys = ys.reshape(-1)
+    if nb * record_every < n_steps:
+        _, tail = lax.scan(body, rows, xs[nb * record_every :])
+        ys = jnp.concatenate([ys, tail])
+    return ys, recs
 
 
 def probe_curve(
@@ -252,6 +273,9 @@ def probe_curve(
     n_steps=None,
     *,
     checked: bool = True,
+    mass=None,
+    record=None,
+    record_every: int = 1,
 ):
     """The test's probe curve: depth of the vertex under the push over time, full mesh.
 
@@ -266,31 +290,42 @@ def probe_curve(
             target is read and whose bounded transform stays strictly inside it). A compiled
             program without those checks has no error callbacks, so JAX's persistent cache
             can keep it for the next process.
+        mass: the body's mass (kg) in place of ``test.mass``; may be traced (a sweep over
+            mass vmaps it). None: ``test.mass``.
+        record: optional function of the mesh's (V, 3) displacement after each step, whose
+            values are returned stacked over the steps (the sweep's surface measures).
+        record_every: call ``record`` after every this many steps (static int >= 1).
 
     Returns:
         (t, depth), each (n_steps + 1,): t = dt * [0, 1, ..., n_steps] seconds, depth in world
-        units (positive = pushed down), the first sample being the starting state.
+        units (positive = pushed down), the first sample being the starting state. With
+        ``record``: (t, depth, records), records with a leading axis
+        n_steps // record_every.
     """
     mesh = test.mesh() if mesh is None else mesh
     if n_steps is None:
         n_steps = test.n_steps(float(np.asarray(params.dt)))
     if test.kind == "pool":
-        return _pool_curve(test, params, n_steps, checked)
+        return _pool_curve(test, params, n_steps, checked, mass, record, record_every)
     idx = mesh.nearest_vertex(0.0, 0.0)
-    force = test.force
+    m = test.mass if mass is None else mass
+    force = m * GRAVITY
     if test.kind == "landing":
         state0, forces = WaterState.rest(mesh), jnp.full((n_steps,), force)
     elif test.kind == "release":
         state0, forces = _resting_state(params, mesh, test.push, force), None
     else:  # impact: impulse J = m * speed in the first step, F = J / dt for one step
-        f0 = test.mass * test.speed / params.dt
+        f0 = m * test.speed / params.dt
         state0 = WaterState.rest(mesh)
         forces = jnp.zeros((n_steps,), dtype=jnp.result_type(f0)).at[0].set(f0)
-    ys = _probe_rollout(params, mesh, state0, forces, n_steps, idx, test.push, checked)
+    ys = _probe_rollout(
+        params, mesh, state0, forces, n_steps, idx, test.push, checked, record, record_every
+    )
+    ys, recs = ys if record is not None else (ys, None)
     y0 = state0.displacement[idx, 1]
     depth = -jnp.concatenate([y0[None], ys])
     t = params.dt * jnp.arange(n_steps + 1, dtype=depth.dtype)
-    return t, depth
+    return (t, depth) if record is None else (t, depth, recs)
 
 
 def depth_under_body(scene, state, index: int = 1):
@@ -310,17 +345,38 @@ def _pool_scene(test: SettlingTest):
         return test.scene()
 
 
-def _pool_curve(test: SettlingTest, params: WaterParams, n_steps: int, checked: bool):
+def _pool_curve(test, params, n_steps: int, checked: bool, mass, record, record_every):
     """A pool test's probe curve: `jaxwater.scene.simulate` of ``test.scene()`` with ``params``
-    (traced: jacfwd, vmap and grad go through the scene), depth under the body."""
+    (traced: jacfwd, vmap and grad go through the scene), depth under the body. ``mass``
+    (may be traced) replaces the body's mass, its moments of inertia scaled with it (a body
+    of one shape); ``record`` as in `probe_curve` (a pool test records after every step:
+    ``record_every`` must be 1)."""
     from .. import scene as _scene
 
     params = _checked(params) if checked else params
     sc = _pool_scene(test).replace(params=params)
-    _, d = _scene.simulate(sc, _scene.Controls.idle(n_steps), record=depth_under_body)
+    if mass is not None:
+        bd, k = sc.bodies, 1  # the test's body follows the player
+        ratio = jnp.asarray(mass, bd.mass.dtype) / bd.mass[k]
+        sc = eqx.tree_at(
+            lambda s: (s.bodies.mass, s.bodies.inertia),
+            sc,
+            (bd.mass.at[k].multiply(ratio), bd.inertia.at[k].multiply(ratio)),
+        )
+    if record_every != 1:
+        raise ValueError("a pool test records its surface after every step (record_every 1)")
+    if record is None:
+        rec = depth_under_body
+    else:
+
+        def rec(scene, state):
+            return depth_under_body(scene, state), record(state.water.displacement)
+
+    _, d = _scene.simulate(sc, _scene.Controls.idle(n_steps), record=rec)
+    d, recs = d if record is not None else (d, None)
     depth = jnp.concatenate([jnp.zeros((1,), d.dtype), d])
     t = params.dt * jnp.arange(n_steps + 1, dtype=depth.dtype)
-    return t, depth
+    return (t, depth) if record is None else (t, depth, recs)
 
 
 def probe_curve_np(test: SettlingTest, params: WaterParams) -> tuple[np.ndarray, np.ndarray]:

@@ -134,6 +134,14 @@ def _model(spec: _Spec, z, args):
     return t, y, mask
 
 
+def unsettled(settling_time, duration: float):
+    """Whether a curve has not settled within the run, by the fit's rule: no settling time,
+    or one later than `_targets._SETTLE_MARGIN` of the test's ``duration`` (the settled
+    tail and some margin must follow it). JAX arrays in, a bool array out."""
+    st = settling_time
+    return ~(jnp.isfinite(st) & (st <= _SETTLE_MARGIN * duration))
+
+
 # Which metrics are measured against the resting depth (see `_result.NEEDS_SETTLED`).
 _NEEDS_SETTLED = np.array([k in NEEDS_SETTLED for k in METRICS], float)
 
@@ -150,9 +158,8 @@ def _metric_residuals(spec, which, z, args):
         # resting-depth metric. Without this the exact loss of a still-swinging curve (its
         # last 5 % averaged as "the sag") can look like a match, and the polish, the choice
         # among candidates and the restarts' scan would all prefer it.
-        st = m["settling_time"]
-        unsettled = ~(jnp.isfinite(st) & (st <= _SETTLE_MARGIN * spec.test.duration))
-        r = jnp.where(unsettled & (args["on"] * _NEEDS_SETTLED > 0), 1e3, r)
+        late = unsettled(m["settling_time"], spec.test.duration)
+        r = jnp.where(late & (args["on"] * _NEEDS_SETTLED > 0), 1e3, r)
     return r
 
 
