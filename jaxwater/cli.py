@@ -15,6 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("jaxwater.demo", "the main job: solver demo, experiments, renders and a fit"),
     "experiments": ("jaxwater.experiments", "the paper's six experiments: table, JSON and CSV"),
     "fit": ("jaxwater.fit._cli", "fit spring and damping to a target settling look (TOML)"),
+    "sweep": ("jaxwater.fit._sweep_cli", "a look atlas: a settling test over a parameter grid"),
     "solver-demo": (
         "jaxwater.demo",
         "a body's push on the paper pool: sag/settling table and plot",

@@ -40,6 +40,7 @@ _EXPORTS = {
     "Atlas": "._sweep",
     "grid_axes": "._sweep",
     "load_atlas": "._sweep",
+    "load_sweep": "._sweep",
     "sweep": "._sweep",
     "landscape": "._plot",
     "plot_curve": "._plot",
@@ -86,6 +87,7 @@ if TYPE_CHECKING:  # static tools see the real names
     from ._sweep import Atlas as Atlas
     from ._sweep import grid_axes as grid_axes
     from ._sweep import load_atlas as load_atlas
+    from ._sweep import load_sweep as load_sweep
     from ._sweep import sweep as sweep
     from ._targets import PARAMS as PARAMS
     from ._targets import TOLERANCES as TOLERANCES

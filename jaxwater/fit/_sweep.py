@@ -36,6 +36,7 @@ import hashlib
 import json
 import math
 import os
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +45,17 @@ import numpy as np
 from .._io import atomic_path
 from ._curve_metrics import METRICS
 
-__all__ = ["AXES", "MEASURES", "UNITS", "Atlas", "grid_axes", "load_atlas", "sweep"]
+__all__ = [
+    "AXES",
+    "MEASURES",
+    "UNITS",
+    "Atlas",
+    "SweepSpec",
+    "grid_axes",
+    "load_atlas",
+    "load_sweep",
+    "sweep",
+]
 
 # The parameters a grid may sweep (and `fixed` may set), in the order of a point's row.
 AXES = ("spring", "damping", "force_offset", "mass", "wave_speed")
@@ -359,11 +370,21 @@ def _point_fn(test, n_steps: int, waves: bool, every: int):
     return jax.vmap(one)
 
 
-def _device_mesh():
+@functools.lru_cache(maxsize=16)
+def _compiled(test, n_steps: int, waves: bool, every: int):
+    """(jitted point function, the rows' sharding, device count): the batch axis on a
+    `Mesh` of every device JAX sees, split by `NamedSharding` (kept between sweeps)."""
     import jax
-    from jax.sharding import Mesh
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    return Mesh(np.array(jax.devices()), ("batch",))
+    mesh = Mesh(np.array(jax.devices()), ("batch",))
+    in_sharding = NamedSharding(mesh, PartitionSpec("batch", None))
+    fn = jax.jit(
+        _point_fn(test, n_steps, waves, every),
+        in_shardings=in_sharding,
+        out_shardings=NamedSharding(mesh, PartitionSpec("batch")),
+    )
+    return fn, in_sharding, mesh.devices.size
 
 
 def _rows(axes: dict[str, np.ndarray], fixed: dict[str, float], flat: np.ndarray) -> np.ndarray:
@@ -416,11 +437,11 @@ def _read_chunk(path: Path, key: str, n: int) -> dict[str, np.ndarray] | None:
     if not path.is_file():
         return None
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             if str(z["key"]) != key:
                 return None
             out = {k: np.array(z[k]) for k in MEASURES}
-    except (OSError, ValueError, KeyError, EOFError):
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
         return None
     if any(v.shape != (n,) for v in out.values()):
         return None
@@ -443,6 +464,96 @@ def _gather(x) -> np.ndarray:
 
         return np.asarray(multihost_utils.process_allgather(x, tiled=True))
     return np.asarray(x)
+
+
+def _check_args(test, grid, fixed, chunk, surface_every):
+    """Check everything a sweep is given, before any work: (axes, fixed, surface_every)."""
+    axes = grid_axes(grid)
+    fixed_in = dict(fixed or {})
+    for k, v in fixed_in.items():
+        if k not in _RANGE:
+            raise ValueError(f"fixed {k}: not a parameter; allowed: {', '.join(AXES + ('dt',))}")
+        if k in axes:
+            raise ValueError(f"fixed {k}: {k} is swept by the grid; give it in one place")
+        _checked_value(k, v, f"fixed {k}")
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ValueError(f"chunk must be an integer >= 1 (points per chunk); got {chunk!r}")
+    every = (1 if test.kind == "pool" else 5) if surface_every is None else surface_every
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ValueError(f"surface_every must be an integer >= 1 (steps); got {every!r}")
+    if test.kind == "pool" and every != 1:
+        raise ValueError("surface_every: a pool test measures its surface every step (1)")
+    return axes, fixed_in, every
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    """A sweep read from TOML (`load_sweep`): what `sweep` takes."""
+
+    name: str
+    test: Any
+    grid: dict[str, Any]
+    fixed: dict[str, float]
+    out: Path
+    chunk: int
+    surface_every: int | None
+    path: Path | None = None
+
+    def run(self, progress: bool = True, **kw) -> Atlas:
+        """`sweep` with these settings (``kw`` override them: out, chunk)."""
+        args = {"fixed": self.fixed, "out": self.out, "chunk": self.chunk}
+        args.update(surface_every=self.surface_every, **kw)
+        return sweep(self.test, self.grid, progress=progress, **args)
+
+
+_SWEEP_TOP = {"name", "description", "out", "chunk", "surface_every", "test", "grid", "fixed"}
+
+
+def load_sweep(path) -> SweepSpec:
+    """Read and check a sweep TOML file (example: ``fitting/atlas_paper_pool.toml``).
+
+    Top-level keys: name, description, out (the ``.nc`` file, relative to the TOML; default
+    NAME.nc beside it), chunk, surface_every; tables [test] (as a target's), [grid] (see
+    `grid_axes`) and [fixed]. Every bad value raises ValueError naming the file and key.
+    """
+    import tomllib
+
+    from ._targets import _where, settling_test_from_table
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"sweep file {path} does not exist")
+    text = path.read_text(encoding="utf-8")
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{path}: not valid TOML: {e}") from None
+    for k in raw:
+        if k not in _SWEEP_TOP:
+            raise ValueError(
+                f"{_where(path, None, k, text)}: unknown key; allowed at the top: "
+                f"{', '.join(sorted(_SWEEP_TOP))}"
+            )
+    for sec in ("test", "grid"):
+        if not isinstance(raw.get(sec), dict):
+            raise ValueError(f"{_where(path, None, None, text)}: missing table [{sec}]")
+    test = settling_test_from_table(raw["test"], path, text)
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"{_where(path, None, 'name', text)}: must be a non-empty string")
+    out = raw.get("out", f"{name}.nc")
+    if not isinstance(out, str) or not out.endswith(".nc"):
+        raise ValueError(f"{_where(path, None, 'out', text)}: must be a path ending in .nc")
+    fixed = raw.get("fixed", {})
+    if not isinstance(fixed, dict):
+        raise ValueError(f"{_where(path, None, 'fixed', text)}: must be a table [fixed]")
+    chunk = raw.get("chunk", 256)
+    every = raw.get("surface_every")
+    try:
+        _check_args(test, raw["grid"], fixed, chunk, every)
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
+    return SweepSpec(name, test, raw["grid"], fixed, path.parent / out, chunk, every, path)
 
 
 def sweep(
@@ -480,7 +591,6 @@ def sweep(
         finite numbers) have ``stable`` 0, nan metrics and ``max_flipped`` -1.
     """
     import jax
-    from jax.sharding import NamedSharding, PartitionSpec
     from tqdm.auto import tqdm
 
     from ._settling import SettlingTest
@@ -514,18 +624,11 @@ def sweep(
     key = _sweep_key(test, axes, {**fx, "waves": waves, "surface_every": every}, n_steps)
     out = None if out is None else Path(out)
 
-    mesh = _device_mesh()
-    n_dev = mesh.devices.size
+    fn, in_sharding, n_dev = _compiled(test, n_steps, waves, every)
     per = int(math.ceil(chunk / n_dev) * n_dev)
     shape = tuple(len(a) for a in axes.values())
     n = math.prod(shape)
     n_chunks = int(math.ceil(n / per))
-    in_sharding = NamedSharding(mesh, PartitionSpec("batch", None))
-    fn = jax.jit(
-        _point_fn(test, n_steps, waves, every),
-        in_shardings=in_sharding,
-        out_shardings=NamedSharding(mesh, PartitionSpec("batch")),
-    )
     ft = _float_dtype()
     results = {
         k: np.empty(n, np.int32 if k == "max_flipped" else np.int8 if k in _FLAGS else ft)

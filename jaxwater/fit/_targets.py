@@ -21,7 +21,14 @@ from .._water import largest_stable_dt
 from ._curve_metrics import METRICS
 from ._settling import KINDS, SHAPES, TEST_PUSHES, SettlingTest
 
-__all__ = ["PARAMS", "Target", "load_curve", "load_target", "target_from_dict"]
+__all__ = [
+    "PARAMS",
+    "Target",
+    "load_curve",
+    "load_target",
+    "settling_test_from_table",
+    "target_from_dict",
+]
 
 # The water parameters a target may free or fix, and their defaults (the paper's project).
 PARAMS = ("spring", "damping", "force_offset", "dt")
@@ -230,6 +237,63 @@ def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(t), np.asarray(y)
 
 
+def settling_test_from_table(ts: dict, path: Path | None = None, text: str = "") -> SettlingTest:
+    """The `SettlingTest` of a TOML file's [test] table (a target's or a sweep's); errors
+    name the file, the key and the line."""
+    if not isinstance(ts, dict):
+        raise ValueError(f"{_where(path, None, 'test', text)}: must be a table [test]")
+    for kk in ts:
+        if kk not in _SECTIONS["test"]:
+            raise ValueError(
+                f"{_where(path, 'test', kk, text)}: unknown key; allowed in [test]: "
+                f"{', '.join(sorted(_SECTIONS['test']))}"
+            )
+    if "kind" not in ts:
+        raise ValueError(
+            f"{_where(path, 'test', None, text)}: missing key kind ({'|'.join(KINDS)})"
+        )
+    kw: dict[str, Any] = {}
+    for k, v in ts.items():
+        w = _where(path, "test", k, text)
+        if k in ("kind", "push", "shape"):
+            allowed = {"kind": KINDS, "push": TEST_PUSHES, "shape": SHAPES}[k]
+            if v not in allowed:
+                raise ValueError(f"{w}: must be one of {', '.join(allowed)}; got {v!r}")
+            kw[k] = v
+        elif k == "pool":
+            if not isinstance(v, list | tuple) or len(v) != 2:
+                raise ValueError(f"{w}: must be [size_x, size_z] in world units; got {v!r}")
+            sx, sz = (_number(x, w) for x in v)
+            if sx <= 0 or sz <= 0:
+                raise ValueError(f"{w}: sizes must be > 0; got {v!r}")
+            kw[k] = (sx, sz)
+        else:
+            x = _number(v, w)
+            if x < 0 or (x == 0 and k != "height"):
+                raise ValueError(f"{w}: must be > 0; got {v!r}")
+            kw[k] = x
+    pool_only = [k for k in ("shape", "radius", "half_length", "height") if k in kw]
+    if pool_only and kw.get("kind") != "pool":
+        raise ValueError(
+            f'{_where(path, "test", pool_only[0], text)}: only a pool test (kind = "pool") '
+            "has a body shape, radius, half_length or height"
+        )
+    if kw.get("kind") == "pool":
+        for k in ("pool", "spacing"):
+            if k in kw:
+                raise ValueError(
+                    f"{_where(path, 'test', k, text)}: a pool test runs on the paper's pool "
+                    "(15 x 20 at spacing 0.5); remove this key"
+                )
+    for k in ("mass", "duration"):
+        if k not in kw:
+            raise ValueError(f"{_where(path, 'test', None, text)}: missing key {k}")
+    try:
+        return SettlingTest(**kw)
+    except ValueError as e:
+        raise ValueError(f"{_where(path, 'test', None, text)}: {e}") from None
+
+
 def load_target(path: str | Path) -> Target:
     """Read and check a target TOML file (format: ``fitting/README.md``).
 
@@ -272,51 +336,7 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
             raise ValueError(f"{_where(path, None, None, text)}: missing table [{sec}]")
 
     # [test]
-    ts = raw["test"]
-    if "kind" not in ts:
-        raise ValueError(
-            f"{_where(path, 'test', None, text)}: missing key kind ({'|'.join(KINDS)})"
-        )
-    kw: dict[str, Any] = {}
-    for k, v in ts.items():
-        w = _where(path, "test", k, text)
-        if k in ("kind", "push", "shape"):
-            allowed = {"kind": KINDS, "push": TEST_PUSHES, "shape": SHAPES}[k]
-            if v not in allowed:
-                raise ValueError(f"{w}: must be one of {', '.join(allowed)}; got {v!r}")
-            kw[k] = v
-        elif k == "pool":
-            if not isinstance(v, list | tuple) or len(v) != 2:
-                raise ValueError(f"{w}: must be [size_x, size_z] in world units; got {v!r}")
-            sx, sz = (_number(x, w) for x in v)
-            if sx <= 0 or sz <= 0:
-                raise ValueError(f"{w}: sizes must be > 0; got {v!r}")
-            kw[k] = (sx, sz)
-        else:
-            x = _number(v, w)
-            if x < 0 or (x == 0 and k != "height"):
-                raise ValueError(f"{w}: must be > 0; got {v!r}")
-            kw[k] = x
-    pool_only = [k for k in ("shape", "radius", "half_length", "height") if k in kw]
-    if pool_only and kw.get("kind") != "pool":
-        raise ValueError(
-            f'{_where(path, "test", pool_only[0], text)}: only a pool test (kind = "pool") '
-            "has a body shape, radius, half_length or height"
-        )
-    if kw.get("kind") == "pool":
-        for k in ("pool", "spacing"):
-            if k in kw:
-                raise ValueError(
-                    f"{_where(path, 'test', k, text)}: a pool test runs on the paper's pool "
-                    "(15 x 20 at spacing 0.5); remove this key"
-                )
-    for k in ("mass", "duration"):
-        if k not in kw:
-            raise ValueError(f"{_where(path, 'test', None, text)}: missing key {k}")
-    try:
-        test = SettlingTest(**kw)
-    except ValueError as e:
-        raise ValueError(f"{_where(path, 'test', None, text)}: {e}") from None
+    test = settling_test_from_table(raw["test"], path, text)
 
     # [free], [fixed], [start]
     free: dict[str, tuple[float, float]] = {}
