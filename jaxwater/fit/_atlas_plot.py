@@ -161,13 +161,22 @@ def plot_atlas_map(atlas: Atlas, measure: str, x: str, y: str, *, at=None, ax=No
         if px is None or py is None:
             continue
         same = "mass" in (x, y) or math.isclose(m, _value("mass", atlas, fixed, {}) or -1)
-        ax.plot(px, py, "o", ms=6, mfc="orange" if same else "none", mec="k", mew=1)
+        if same:
+            ax.plot(px, py, "o", ms=6, mfc="orange", mec="k", mew=1)
+        else:
+            ax.plot(px, py, "o", ms=11, mfc="none", mec="orange", mew=1.2)
     ax.set_xlim(xs[0], xs[-1])
     ax.set_ylim(ys[0], ys[-1])
-    if _is_log(xs):
-        ax.set_xscale("log")
-    if _is_log(ys):
-        ax.set_yscale("log")
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+    for vals, axis, scale in ((xs, ax.xaxis, ax.set_xscale), (ys, ax.yaxis, ax.set_yscale)):
+        if _is_log(vals):
+            scale("log")
+            lo, hi = float(vals[0]), float(vals[-1])
+            ticks = [t for t in (0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100, 200) if lo <= t <= hi]
+            axis.set_ticks(ticks)
+            axis.set_major_formatter(ScalarFormatter())
+            axis.set_minor_formatter(NullFormatter())
     ax.set_xlabel(f"{x} ({UNITS[x]})")
     ax.set_ylabel(f"{y} ({UNITS[y]})")
     ax.set_title(measure.replace("_", " "), fontsize=10)
