@@ -21,6 +21,7 @@ import functools
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -316,17 +317,27 @@ def _spread(target: Target, n: int = 8) -> list[dict[str, float]]:
     return [{k: float(v) for k, v in zip(names, pts[i])} for i in order]
 
 
-def _starts(target: Target, start) -> list[list[dict[str, float]]]:
-    """Rounds of starts: the given or closed-form start first; then spread restarts."""
-    if start is not None:
-        missing = [k for k in target.free if k not in start]
-        if missing:
-            raise ValueError(f"start must give every free parameter; missing {missing}")
-        return [[{k: float(start[k]) for k in target.free}], _SPREAD]
-    if target.start:
-        return [[dict(target.start)], _SPREAD]
+def _atlas_start(target: Target, atlas) -> dict[str, float]:
+    """The free parameters of the atlas point nearest the target's look (its wanted
+    metrics, or a curve target's measured ones), kept inside the target's box."""
+    from ._sweep import Atlas, load_atlas
+
+    atlas = atlas if isinstance(atlas, Atlas) else load_atlas(atlas)
+    if atlas.test.get("kind") != target.test.kind:
+        raise ValueError(
+            f"start: the atlas sweeps a {atlas.test.get('kind')} test; the target is a "
+            f"{target.test.kind} test"
+        )
+    wanted, tol = _wanted(target)
+    p = atlas.nearest(wanted, tol)
+    return {k: float(np.clip(p[k], *target.free[k])) for k in target.free}
+
+
+def _wanted(target: Target) -> tuple[dict[str, float], dict[str, float]]:
+    """The metrics a start should match, with tolerances: the target's, or a curve target's
+    measured from a lightly smoothed copy of the curve."""
     if target.curve is None:
-        wanted = target.metrics
+        wanted = dict(target.metrics)
     else:
         # From a lightly smoothed copy of the curve: noise would fake crossings and peaks.
         t, y = target.curve
@@ -340,6 +351,25 @@ def _starts(target: Target, start) -> list[list[dict[str, float]]]:
     for k in wanted:
         if k in target.metrics:
             tolerances[k] = target.tolerance(k)
+    return wanted, tolerances
+
+
+def _starts(target: Target, start) -> list[list[dict[str, float]]]:
+    """Rounds of starts: the given, atlas or closed-form start first; then spread restarts."""
+    from ._sweep import Atlas
+
+    if isinstance(start, Atlas | str | Path):
+        return [[_atlas_start(target, start)], _SPREAD]
+    if start is not None:
+        missing = [k for k in target.free if k not in start]
+        if missing:
+            raise ValueError(f"start must give every free parameter; missing {missing}")
+        return [[{k: float(start[k]) for k in target.free}], _SPREAD]
+    if target.start:
+        return [[dict(target.start)], _SPREAD]
+    if target.start_atlas is not None:
+        return [[_atlas_start(target, target.start_atlas)], _SPREAD]
+    wanted, tolerances = _wanted(target)
     try:
         cf = closed_form_start(target.test, wanted, target.free, target.fixed, tolerances)
     except (ValueError, ArithmeticError):
@@ -450,8 +480,10 @@ def fit(target, start=None, *, progress: bool = True, **kw) -> FitResult:
 
     Args:
         target: a `Target` or the path of a target TOML file (see ``fitting/README.md``).
-        start: optional {param: value} for every free parameter; default: the target's
-            [start], else the closed-form discrete start; if that is not reached, the 8
+        start: optional {param: value} for every free parameter, or a look atlas (an
+            `Atlas` or the path of its ``.nc``: the fit starts at its stable, settling point
+            nearest the wanted metrics, no closed form needed); default: the target's
+            [start] (values, or ``atlas = "file.nc"``), else the closed-form discrete start; if that is not reached, the 8
             best points of a coarse scan of the box. A start on (or within 2 % of the log
             box from) a bound begins 2 % inside it: at the bound itself the solver cannot
             move that parameter.

@@ -58,7 +58,7 @@ _SECTIONS = {
     "target": set(METRICS) | {"curve", "curve_tolerance"},
     "free": set(PARAMS),
     "fixed": set(PARAMS),
-    "start": set(PARAMS),
+    "start": set(PARAMS) | {"atlas"},
 }
 _TOP = {"name", "description"}
 # The settled tail (the last 5 % of samples) and some margin must come after the settling time.
@@ -82,6 +82,8 @@ class Target:
         free: {param: (lo, hi)} parameters the fit may move, within these bounds.
         fixed: {param: value} for the others.
         start: {param: value} optional start for free parameters.
+        start_atlas: a look atlas (``.nc`` from `jaxwater.fit.sweep`) whose nearest point
+            (by the wanted metrics) starts the fit, or None ([start] atlas = "file.nc").
         curve_tolerance: RMS curve residual (fraction of the curve's peak) that counts as met.
         path: the TOML file (None when built from a dict).
         raw: the parsed TOML, stored in the result for reference.
@@ -100,6 +102,7 @@ class Target:
     raw: dict[str, Any] = field(default_factory=dict)
     description: str = ""
     sides: dict[str, str] = field(default_factory=dict)
+    start_atlas: Path | None = None
 
     @property
     def warnings(self) -> tuple[str, ...]:
@@ -361,8 +364,16 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
     for k in free:
         fixed.pop(k, None)
     start: dict[str, float] = {}
+    start_atlas = None
     for k, v in raw.get("start", {}).items():
         w = _where(path, "start", k, text)
+        if k == "atlas":
+            if not isinstance(v, str) or not v.endswith(".nc"):
+                raise ValueError(f"{w}: must be the path of an atlas .nc file; got {v!r}")
+            start_atlas = base / v
+            if not start_atlas.is_file():
+                raise FileNotFoundError(f"{w}: atlas file {start_atlas} does not exist")
+            continue
         if k not in free:
             raise ValueError(f"{w}: only free parameters can have a start ({', '.join(free)})")
         x = _number(v, w)
@@ -457,4 +468,5 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Tar
         raw=raw,
         description=str(raw.get("description", "")),
         sides=sides,
+        start_atlas=start_atlas,
     )
