@@ -12,7 +12,7 @@ import sys
 import time
 
 HERE = pathlib.Path(__file__).resolve().parent
-ORDER = ["bench_water", "bench_bodies", "bench_fit", "bench_render", "bench_play"]
+ORDER = ["bench_water", "bench_bodies", "bench_fit", "bench_sweep", "bench_render", "bench_play"]
 
 
 def main(argv: list[str]) -> int:
