@@ -9,8 +9,8 @@ One concept per module: ``_settling`` (the scripted tests and their probe curve)
 ``_curve_metrics`` (metrics of a curve in JAX, exact and smooth), ``_targets`` (target looks
 from TOML), ``_closed_form`` (the start), ``_solve`` (the optimistix solve), ``_result``
 (`FitResult`, its table and JSON), ``_looks`` (where the shipped looks are), ``_plot``,
-``_cache`` (JAX's persistent compilation
-cache) and ``_cli``.
+``_cache`` (JAX's persistent compilation cache), ``_sweep`` (look atlases: `sweep` over a
+parameter grid, sharded over every device JAX sees) and ``_cli``.
 
 Names load on first use (``jaxwater fit --help`` and the CLI parser stay light: optimistix,
 scipy and matplotlib are imported only when a fit or a plot runs).
@@ -37,6 +37,7 @@ _MODULES = {
         "probe_curve_np",
     ),
     "_solve": ("fit", "fit_batch"),
+    "_sweep": ("Atlas", "grid_axes", "load_atlas", "load_sweep", "sweep"),
     "_targets": ("PARAMS", "TOLERANCES", "Target", "load_curve", "load_target", "target_from_dict"),
     "_waves": ("fit_surface",),
 }
@@ -52,6 +53,7 @@ if TYPE_CHECKING:  # static tools see the real names (re-exported through __all_
     from ._result import FitResult, save_result  # noqa: F401
     from ._settling import TEST_KINDS, SettlingTest, depth_under_body, probe_curve, probe_curve_np  # noqa: F401
     from ._solve import fit, fit_batch  # noqa: F401
+    from ._sweep import Atlas, grid_axes, load_atlas, load_sweep, sweep  # noqa: F401
     from ._targets import PARAMS, TOLERANCES, Target, load_curve, load_target, target_from_dict  # noqa: F401
     from ._waves import fit_surface  # noqa: F401
 

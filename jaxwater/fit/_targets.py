@@ -28,7 +28,14 @@ from .._water import largest_stable_dt
 from ._curve_metrics import METRICS
 from ._settling import SettlingTest
 
-__all__ = ["PARAMS", "Target", "load_curve", "load_target", "target_from_dict"]
+__all__ = [
+    "PARAMS",
+    "Target",
+    "load_curve",
+    "load_target",
+    "settling_test_from_table",
+    "target_from_dict",
+]
 
 # The water parameters a target may free or fix, and their defaults (the paper's project).
 PARAMS = ("spring", "damping", "force_offset", "dt")
@@ -46,7 +53,7 @@ _SECTIONS = {
     "target": set(METRICS) | {"curve", "curve_tolerance"},
     "free": set(PARAMS),
     "fixed": set(PARAMS),
-    "start": set(PARAMS),
+    "start": set(PARAMS) | {"atlas"},
 }
 _TOP = {"name", "description"}
 # The settled tail (the last 5 % of samples) and some margin must come after the settling time.
@@ -70,6 +77,8 @@ class Target:
         free: {param: (lo, hi)} parameters the fit may move, within these bounds.
         fixed: {param: value} for the others.
         start: {param: value} optional start for free parameters.
+        start_atlas: a look atlas (``.nc`` from `jaxwater.fit.sweep`) whose nearest point
+            (by the wanted metrics) starts the fit, or None ([start] atlas = "file.nc").
         curve_tolerance: RMS curve residual (fraction of the curve's peak) that counts as met.
         path: the TOML file (None when built from a dict).
         raw: the parsed TOML, stored in the result for reference.
@@ -88,6 +97,7 @@ class Target:
     raw: dict[str, Any] = field(default_factory=dict)
     description: str = ""
     sides: dict[str, str] = field(default_factory=dict)
+    start_atlas: Path | None = None
 
     @property
     def warnings(self) -> tuple[str, ...]:
@@ -303,6 +313,53 @@ def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(t), np.asarray(y)
 
 
+def settling_test_from_table(ts: dict, path: Path | None = None, text: str = "") -> SettlingTest:
+    """The `SettlingTest` of a TOML file's [test] table (a target's or a sweep's): the types
+    here, the values checked by `SettlingTest` and the grid by `grid_shape`; errors name the
+    file, the key and the line."""
+    if not isinstance(ts, dict):
+        raise ValueError(f"{_where(path, None, 'test', text)}: must be a table [test]")
+    for kk in ts:
+        if kk not in _SECTIONS["test"]:
+            raise ValueError(
+                f"{_where(path, 'test', kk, text)}: unknown key; allowed in [test]: "
+                f"{', '.join(sorted(_SECTIONS['test']))}"
+            )
+    ts = dict(ts)
+    for k in ("kind", "mass", "duration"):
+        if k not in ts:
+            raise ValueError(f"{_where(path, 'test', None, text)}: missing key {k}")
+    for k, v in ts.items():
+        w = _where(path, "test", k, text)
+        if k == "pool":
+            if not isinstance(v, list | tuple) or len(v) != 2:
+                raise ValueError(f"{w}: must be [size_x, size_z] in world units; got {v!r}")
+            ts[k] = tuple(_number(x, w) for x in v)
+        elif k not in ("kind", "push", "shape"):
+            ts[k] = _number(v, w)
+    pool_only = [k for k in ("shape", "radius", "half_length", "height") if k in ts]
+    if pool_only and ts["kind"] != "pool":
+        raise ValueError(
+            f'{_where(path, "test", pool_only[0], text)}: only a pool test (kind = "pool") '
+            "has a body shape, radius, half_length or height"
+        )
+    try:
+        test = SettlingTest(**ts)
+    except ValueError as e:
+        key = next((k for k in ts if str(e).startswith(f"test {k} ")), None)
+        msg = str(e)[len(f"test {key} ") :] if key else str(e)
+        raise ValueError(f"{_where(path, 'test', key, text)}: {msg}") from None
+    grid_key = "spacing" if "spacing" in ts else ("pool" if "pool" in ts else None)
+    try:
+        grid_shape(test.pool, test.spacing)
+    except ValueError as e:
+        raise ValueError(
+            f"{_where(path, 'test', grid_key, text)}: the grid {tuple(test.pool)} at spacing "
+            f"{test.spacing:g} is not valid: {e}"
+        ) from None
+    return test
+
+
 def load_target(path: str | Path, curve_dirs=()) -> Target:
     """Read and check a target TOML file (format: ``fitting/README.md``).
 
@@ -347,39 +404,12 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "", curve_
         if sec not in raw:
             raise ValueError(f"{_where(path, None, None, text)}: missing table [{sec}]")
 
-    # [test]: the types here; the values are checked by SettlingTest, named by their key
-    ts = dict(raw["test"])
-    for k in ("kind", "mass", "duration"):
-        if k not in ts:
-            raise ValueError(f"{_where(path, 'test', None, text)}: missing key {k}")
-    for k, v in ts.items():
-        w = _where(path, "test", k, text)
-        if k == "pool":
-            if not isinstance(v, list | tuple) or len(v) != 2:
-                raise ValueError(f"{w}: must be [size_x, size_z] in world units; got {v!r}")
-            ts[k] = tuple(_number(x, w) for x in v)
-        elif k not in ("kind", "push", "shape"):
-            ts[k] = _number(v, w)
-    pool_only = [k for k in ("shape", "radius", "half_length", "height") if k in ts]
-    if pool_only and ts["kind"] != "pool":
-        raise ValueError(
-            f'{_where(path, "test", pool_only[0], text)}: only a pool test (kind = "pool") '
-            "has a body shape, radius, half_length or height"
-        )
-    try:
-        test = SettlingTest(**ts)
-    except ValueError as e:
-        key = next((k for k in ts if str(e).startswith(f"test {k} ")), None)
-        msg = str(e)[len(f"test {key} ") :] if key else str(e)
-        raise ValueError(f"{_where(path, 'test', key, text)}: {msg}") from None
-    grid_key = "spacing" if "spacing" in ts else ("pool" if "pool" in ts else None)
-    try:
-        nx, nz = grid_shape(test.pool, test.spacing)
-    except ValueError as e:
-        raise ValueError(
-            f"{_where(path, 'test', grid_key, text)}: the grid {tuple(test.pool)} at spacing "
-            f"{test.spacing:g} is not valid: {e}"
-        ) from None
+    # [test]
+    test = settling_test_from_table(raw["test"], path, text)
+    grid_key = (
+        "spacing" if "spacing" in raw["test"] else ("pool" if "pool" in raw["test"] else None)
+    )
+    nx, nz = grid_shape(test.pool, test.spacing)  # checked by settling_test_from_table
 
     # [free], [fixed], [start]
     free: dict[str, tuple[float, float]] = {}
@@ -404,8 +434,16 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "", curve_
     for k in free:
         fixed.pop(k, None)
     start: dict[str, float] = {}
+    start_atlas = None
     for k, v in raw.get("start", {}).items():
         w = _where(path, "start", k, text)
+        if k == "atlas":
+            if not isinstance(v, str) or not v.endswith(".nc"):
+                raise ValueError(f"{w}: must be the path of an atlas .nc file; got {v!r}")
+            start_atlas = base / v
+            if not start_atlas.is_file():
+                raise FileNotFoundError(f"{w}: atlas file {start_atlas} does not exist")
+            continue
         if k not in free:
             raise ValueError(f"{w}: only free parameters can have a start ({', '.join(free)})")
         start[k] = check_start(free, k, _number(v, w), w)
@@ -515,4 +553,5 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "", curve_
         raw=raw,
         description=str(raw.get("description", "")),
         sides=sides,
+        start_atlas=start_atlas,
     )
