@@ -249,9 +249,16 @@ def load_target(path: str | Path) -> Target:
     return target_from_dict(raw, path=path, text=text)
 
 
-def target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> Target:
-    """Check a target given as a dict with the TOML file's structure (see `load_target`)."""
+def target_from_dict(raw: dict, path: Path | None = None, text: str = ""):
+    """Check a target given as a dict with the TOML file's structure (see `load_target`).
+
+    A ``[target]`` that names ``frames`` gives a `FrameTarget` (a look given as a clip or a
+    picture, ``jaxwater.fit._frames``); any other gives a `Target`."""
     base = path.parent if path is not None else Path.cwd()
+    if isinstance(raw.get("target"), dict) and "frames" in raw["target"]:
+        from ._frames import frame_target_from_dict
+
+        return frame_target_from_dict(raw, path=path, text=text)
     for k, v in raw.items():
         if k in _SECTIONS:
             if not isinstance(v, dict):
