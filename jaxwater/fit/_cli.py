@@ -17,7 +17,11 @@ def register(parser) -> None:
         help="result JSON (default: beside the target, TARGET.json); one target only. "
         "A failed fit writes R.failed.json instead and leaves R.json as it was",
     )
-    parser.add_argument("--plot", help="write the curve + landscape plot as PNG (one target)")
+    parser.add_argument(
+        "--plot",
+        help="write the curve + landscape plot as PNG (one target); for a look given as "
+        "frames, the per-frame SSIM plot (default TARGET.ssim.png, beside TARGET.montage.png)",
+    )
     parser.add_argument(
         "--start",
         action="append",
@@ -52,6 +56,12 @@ def main(args) -> int:
     if not args.no_cache:
         _cache.enable_compilation_cache()
     targets = [_targets.load_target(p) for p in args.targets]
+    from ._frames import FrameTarget
+
+    if any(isinstance(t, FrameTarget) for t in targets):
+        if args.start:
+            raise ValueError("--start: a look given as frames starts from its coarse search")
+        return _main_frames(args, targets)
     start = _parse_start(args.start)
     if start is not None:
         unknown = set(start) - set(targets[0].free)
@@ -72,6 +82,40 @@ def main(args) -> int:
     if args.plot:
         results[0].plot(args.plot)
         print(f"  plot: {args.plot}")
+    if failed:
+        print(f"jaxwater fit: {failed} target(s) not reached", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _main_frames(args, targets) -> int:
+    """Fit each target (frame targets by `fit_frames`); write the JSON, and for a frame
+    target its montage and per-frame SSIM plot (all atomic; a failed fit writes
+    R.failed.json and no pictures over a previous result's)."""
+    from . import _look, _result, _solve
+    from ._frames import FrameTarget
+
+    failed = 0
+    for path, tg in zip(args.targets, targets):
+        out = Path(args.out) if args.out else Path(path).with_suffix(".json")
+        if not isinstance(tg, FrameTarget):
+            r = _solve.fit_batch([tg], None, progress=not args.quiet)[0]
+            written = _result.save_result(r, out)
+            print(r.table())
+        else:
+            r = _look.fit_frames(tg, progress=not args.quiet)
+            written = _look.save_frame_result(r, out)
+            print(r.table())
+            tag = "" if r.success else ".failed"
+            montage = out.with_name(f"{out.stem}{tag}.montage.png")
+            ssim = out.with_name(f"{out.stem}{tag}.ssim.png")
+            if args.plot and len(targets) == 1 and r.success:
+                ssim = Path(args.plot)
+            r.save_montage(montage)
+            r.save_ssim_plot(ssim)
+            print(f"  montage: {montage}")
+            print(f"  SSIM plot: {ssim}")
+        print(f"  result: {written}" + ("" if r.success else f" ({out} left as it was)"))
+        failed += not r.success
     if failed:
         print(f"jaxwater fit: {failed} target(s) not reached", file=sys.stderr)
     return 1 if failed else 0
