@@ -123,7 +123,6 @@ def read_clip(path: str | Path, where: str | None = None) -> np.ndarray:
         ValueError: the file cannot be read as images, the frames differ in size, or a
             folder holds no PNG; the message starts with ``where`` (default: the path).
     """
-    import imageio.v2 as imageio
     import imageio.v3 as iio
 
     path = Path(path)
@@ -143,11 +142,7 @@ def read_clip(path: str | Path, where: str | None = None) -> np.ndarray:
             a = a[None] if a.ndim == 3 and a.shape[-1] in (3, 4) and len(a.shape) == 3 else a
             frames = [_rgb(f, where) for f in a]
         else:
-            import os
-
-            os.environ.setdefault("IMAGEIO_FFMPEG_NO_PREVENT_SIGINT", "1")
-            with imageio.get_reader(path, format="FFMPEG") as r:
-                frames = [_rgb(f, where) for f in r]
+            frames = _read_video(path, where)
     except ValueError as e:
         if str(e).startswith(where):
             raise
@@ -163,6 +158,29 @@ def read_clip(path: str | Path, where: str | None = None) -> np.ndarray:
             "every frame of a clip must have one size"
         )
     return np.stack(frames)
+
+
+def _read_video(path: Path, where: str) -> list[np.ndarray]:
+    """Every frame of a video as RGB, decoded by imageio-ffmpeg's ffmpeg in one
+    ``subprocess.run`` (nothing is left open); the size is read from ffmpeg's log."""
+    import re
+    import subprocess
+
+    import imageio_ffmpeg
+
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(path)]
+    cmd += ["-f", "rawvideo", "-pix_fmt", "rgb24", "-"]
+    run = subprocess.run(cmd, capture_output=True, check=False)
+    log = run.stderr.decode("utf-8", "replace")
+    out = log.split("Output #0", 1)
+    m = re.search(r"rgb24[^\n]*?, (\d+)x(\d+)", out[1]) if len(out) == 2 else None
+    if run.returncode != 0 or m is None:
+        last = [ln for ln in log.strip().splitlines() if ln.strip()][-1:] or ["no output"]
+        raise ValueError(f"{where}: cannot read {path.name} as frames (ffmpeg: {last[0]})")
+    w, h = int(m.group(1)), int(m.group(2))
+    data = np.frombuffer(run.stdout, np.uint8)
+    n = data.size // (w * h * 3)
+    return list(data[: n * w * h * 3].reshape(n, h, w, 3).copy())
 
 
 # ---- the TOML ---------------------------------------------------------------------------------
