@@ -7,7 +7,9 @@ the shell. See ``fitting/README.md``.
 
 One concept per module: ``_settling`` (the scripted tests and their probe curve),
 ``_curve_metrics`` (metrics of a curve in JAX, exact and smooth), ``_targets`` (target looks
-from TOML), ``_closed_form`` (the start), ``_solve`` (the optimistix solve), ``_result``
+from TOML), ``_frames`` (looks given as frames: a clip or a picture of the pool, and
+`save_look` to make one), ``_look`` (`fit_frames`: spring and damping from frames),
+``_closed_form`` (the start), ``_solve`` (the optimistix solve), ``_result``
 (`FitResult`, its table and JSON), ``_looks`` (where the shipped looks are), ``_plot``,
 ``_cache`` (JAX's persistent compilation
 cache) and ``_cli``.
@@ -31,6 +33,13 @@ _EXPORTS = {
     "METRICS": "._curve_metrics",
     "exact_metrics": "._curve_metrics",
     "smooth_metrics": "._curve_metrics",
+    "FrameTarget": "._frames",
+    "read_clip": "._frames",
+    "render_look": "._frames",
+    "save_look": "._frames",
+    "FrameFitResult": "._look",
+    "fit_frames": "._look",
+    "save_frame_result": "._look",
     "looks_folder": "._looks",
     "FitResult": "._result",
     "save_result": "._result",
@@ -65,6 +74,13 @@ if TYPE_CHECKING:  # static tools see the real names
     from ._curve_metrics import METRICS as METRICS
     from ._curve_metrics import exact_metrics as exact_metrics
     from ._curve_metrics import smooth_metrics as smooth_metrics
+    from ._frames import FrameTarget as FrameTarget
+    from ._frames import read_clip as read_clip
+    from ._frames import render_look as render_look
+    from ._frames import save_look as save_look
+    from ._look import FrameFitResult as FrameFitResult
+    from ._look import fit_frames as fit_frames
+    from ._look import save_frame_result as save_frame_result
     from ._looks import looks_folder as looks_folder
     from ._plot import landscape as landscape
     from ._plot import plot_curve as plot_curve

@@ -1,0 +1,204 @@
+"""Fitting a look given as frames: clips rendered from hidden parameters come back.
+
+The clips are made the way a user makes them (`jaxwater.fit._frames.save_look` /
+`render_look`: `jaxwater.scene.simulate` and the real renderer), the fit rolls its
+candidates out through `jaxwater.scene.step` and renders them again; it never sees the
+parameters. Small frames (160 x 90) and short clips (2 s at 5 fps) keep this file fast;
+the rendered clips are shared by module fixtures.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import types
+
+import numpy as np
+import pytest
+
+from jaxwater.fit import _cli, _frames, _look, load_target, target_from_dict
+from jaxwater.render import Camera, save_gif, save_mp4, save_png
+
+pytestmark = pytest.mark.gl
+
+SIZE = (160, 90)
+CAM = Camera(eye=(0.0, 5.0, -8.0), target=(0.0, -0.5, 0.0), fov_y=35.0)
+CAM_TOML = {"eye": [0.0, 5.0, -8.0], "target": [0.0, -0.5, 0.0], "fov": 35.0}
+BOX = {"spring": [5.0, 100.0], "damping": [0.5, 30.0]}
+FPS, SECONDS = 5.0, 2.0
+LATE = 3  # frames the damaged clip starts late
+
+
+def _raw(frames, **target):
+    return {
+        "test": {"kind": "pool", "mass": 2.0},
+        "target": {"frames": str(frames), "camera": CAM_TOML, **target},
+        "free": dict(BOX),
+    }
+
+
+def _close(got, want, rel):
+    return abs(got - want) <= rel * want
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    from jaxwater.fit import enable_compilation_cache
+
+    enable_compilation_cache()
+    return tmp_path_factory.mktemp("looks")
+
+
+@pytest.fixture(scope="module")
+def cli_look(folder):
+    """A look saved as a TOML + MP4 (spring 10, damping 1.5) and fitted by `jaxwater fit`."""
+    toml = _frames.save_look(
+        folder, 10.0, 1.5, name="soft", seconds=SECONDS, fps=FPS, camera=CAM, size=SIZE
+    )
+    args = types.SimpleNamespace(
+        targets=[str(toml)], out=None, plot=None, start=[], no_cache=True, quiet=True
+    )
+    rc = _cli.main(args)
+    return toml, rc
+
+
+def test_cli_fit_of_a_saved_look_writes_result_montage_and_ssim_plot(cli_look):
+    toml, rc = cli_look
+    assert rc == 0
+    res = json.loads(toml.with_suffix(".json").read_text())
+    assert res["kind"] == "frames" and res["success"]
+    # MP4 at the writer's default quality: within 10 %
+    assert _close(res["params"]["spring"], 10.0, 0.10), res["params"]
+    assert _close(res["params"]["damping"], 1.5, 0.10), res["params"]
+    assert res["identified"] == {"spring": True, "damping": True}
+    lo, hi = res["ranges"]["spring"]
+    assert lo <= res["params"]["spring"] <= hi
+    assert res["evaluations"] > 0 and res["renders"] > 0
+    from PIL import Image
+
+    m = Image.open(toml.with_name("soft.montage.png"))
+    s = Image.open(toml.with_name("soft.ssim.png"))
+    assert m.size[0] > 2 * SIZE[0] and m.size[1] > 2 * SIZE[1]  # 2 rows of frames
+    assert s.size[0] > 100
+
+
+@pytest.fixture(scope="module")
+def stiff_clip(folder):
+    """Exact frames (a folder of PNGs) of spring 50, damping 10."""
+    frames = _frames.render_look(50.0, 10.0, seconds=SECONDS, fps=FPS, camera=CAM, size=SIZE)
+    d = folder / "stiff"
+    d.mkdir()
+    for i, f in enumerate(frames):
+        save_png(d / f"{i:03d}.png", f)
+    return d, frames
+
+
+def test_exact_clip_recovers_spring_and_damping_within_5_percent(stiff_clip):
+    d, _ = stiff_clip
+    tg = target_from_dict(_raw(d, fps=FPS, max_late=0))
+    r = _look.fit_frames(tg, progress=False)
+    assert r.success and r.late == 0
+    assert _close(r.params["spring"], 50.0, 0.05), r.params
+    assert _close(r.params["damping"], 10.0, 0.05), r.params
+    assert r.mean_ssim > 0.99
+
+
+@pytest.fixture(scope="module")
+def damaged(folder):
+    """Spring 25, damping 4: MP4 (imageio-ffmpeg's default quality 5) of frames 10 % darker
+    with noise (sigma 4 of 255), starting LATE frames late."""
+    frames = _frames.render_look(
+        25.0, 4.0, seconds=SECONDS + LATE / FPS, fps=FPS, camera=CAM, size=SIZE
+    )
+    rng = np.random.default_rng(0)
+    bad = frames[LATE:].astype(float) * 0.9 + rng.normal(0.0, 4.0, frames[LATE:].shape)
+    path = save_mp4(folder / "damaged.mp4", list(np.clip(bad, 0, 255).astype(np.uint8)), FPS, 5)
+    tg = target_from_dict(_raw(path, fps=FPS, max_late=4))
+    return tg, _look.fit_frames(tg, progress=False)
+
+
+def test_mp4_noise_darker_and_late_clip_recovers_within_10_percent(damaged):
+    _, r = damaged
+    assert r.late == LATE
+    assert _close(r.params["spring"], 25.0, 0.10), r.params
+    assert _close(r.params["damping"], 4.0, 0.10), r.params
+    assert r.identified == {"spring": True, "damping": True}
+
+
+def test_a_failed_fit_never_overwrites_a_result(damaged, tmp_path):
+    _, r = damaged
+    out = tmp_path / "look.json"
+    assert _look.save_frame_result(r, out) == out
+    before = out.read_text()
+    failed = dataclasses.replace(r, success=False)
+    written = _look.save_frame_result(failed, out)
+    assert written.name == "look.failed.json" and out.read_text() == before
+
+
+@pytest.fixture(scope="module")
+def picture(folder):
+    """One PNG of the resting dent of spring 30, damping 5, after 6 s."""
+    f = _frames.render_look(30.0, 5.0, seconds=6.0, picture=True, camera=CAM, size=SIZE)
+    return save_png(folder / "dent.png", f[0])
+
+
+def test_picture_pins_spring_and_reports_damping_unidentified(picture):
+    tg = target_from_dict(_raw(picture, time=6.0))
+    assert tg.picture
+    r = _look.fit_frames(tg, progress=False)
+    assert _close(r.params["spring"], 30.0, 0.05), r.params
+    assert r.identified["spring"] and not r.identified["damping"]
+    lo, hi = r.ranges["damping"]
+    assert lo < 5.0 and hi == pytest.approx(BOX["damping"][1])  # flat up to the bound
+    assert "UNIDENTIFIED" in r.table()
+    assert r.to_json()["identified"]["damping"] is False
+
+
+# ---- bad input: each error names its key --------------------------------------------------
+def test_wrong_size(picture):
+    with pytest.raises(ValueError, match=r"\[target\] frames.*160 x 90.*size is 320 x 180"):
+        target_from_dict(_raw(picture, time=6.0, size=[320, 180]))
+    small = picture.with_name("tiny.png")
+    save_png(small, np.zeros((20, 30, 3), np.uint8))
+    with pytest.raises(ValueError, match=r"\[target\] frames.*30 x 20 pixels"):
+        target_from_dict(_raw(small, time=6.0))
+
+
+def test_too_few_frames(tmp_path):
+    gif = save_gif(tmp_path / "two.gif", [np.zeros((90, 160, 3), np.uint8)] * 2, fps=5)
+    with pytest.raises(ValueError, match=r"\[target\] frames.*at least 3 frames; got 2"):
+        target_from_dict(_raw(gif, fps=FPS))
+
+
+def test_unreadable_and_missing_files(tmp_path):
+    bad = tmp_path / "clip.mp4"
+    bad.write_bytes(b"not a video")
+    with pytest.raises(ValueError, match=r"\[target\] frames.*cannot read clip.mp4"):
+        target_from_dict(_raw(bad, fps=FPS))
+    with pytest.raises(FileNotFoundError, match=r"\[target\] frames"):
+        target_from_dict(_raw(tmp_path / "none.mp4", fps=FPS))
+
+
+def test_a_camera_that_sees_no_water(picture):
+    away = {"eye": [0.0, 5.0, -8.0], "target": [0.0, 5.0, -20.0], "fov": 30.0}
+    raw = _raw(picture, time=6.0)
+    raw["target"]["camera"] = away
+    with pytest.raises(ValueError, match=r"\[target\] camera.*sees no water"):
+        target_from_dict(raw)
+
+
+def test_bad_timing_keys_name_the_key(stiff_clip, picture, tmp_path):
+    d, _ = stiff_clip
+    with pytest.raises(ValueError, match=r"\[target\] fps.*50 divided by a whole number"):
+        target_from_dict(_raw(d, fps=7))
+    with pytest.raises(ValueError, match=r"\[target\].*a clip needs fps"):
+        target_from_dict(_raw(d))
+    with pytest.raises(ValueError, match=r"\[target\] fps.*a picture"):
+        target_from_dict(_raw(picture, fps=5))
+    toml = tmp_path / "look.toml"
+    toml.write_text(
+        f'[test]\nkind = "pool"\nmass = 2.0\n[target]\nframes = "{d}"\nfps = 5\nspeed = 3\n'
+        "[free]\nspring = [5, 100]\n"
+    )
+    with pytest.raises(ValueError, match=r"look.toml: \[target\] speed \(line 7\): unknown key"):
+        load_target(toml)
