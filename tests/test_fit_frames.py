@@ -76,10 +76,10 @@ def test_cli_fit_of_a_saved_look_writes_result_montage_and_ssim_plot(cli_look):
     assert res["evaluations"] > 0 and res["renders"] > 0
     from PIL import Image
 
-    m = Image.open(toml.with_name("soft.montage.png"))
-    s = Image.open(toml.with_name("soft.ssim.png"))
-    assert m.size[0] > 2 * SIZE[0] and m.size[1] > 2 * SIZE[1]  # 2 rows of frames
-    assert s.size[0] > 100
+    with Image.open(toml.with_name("soft.montage.png")) as m:
+        assert m.size[0] > 2 * SIZE[0] and m.size[1] > 2 * SIZE[1]  # 2 rows of frames
+    with Image.open(toml.with_name("soft.ssim.png")) as s:
+        assert s.size[0] > 100
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +165,8 @@ def test_wrong_size(picture):
 
 
 def test_too_few_frames(tmp_path):
-    gif = save_gif(tmp_path / "two.gif", [np.zeros((90, 160, 3), np.uint8)] * 2, fps=5)
+    two = [np.full((90, 160, 3), v, np.uint8) for v in (0, 200)]  # (a GIF merges equal frames)
+    gif = save_gif(tmp_path / "two.gif", two, fps=5)
     with pytest.raises(ValueError, match=r"\[target\] frames.*at least 3 frames; got 2"):
         target_from_dict(_raw(gif, fps=FPS))
 

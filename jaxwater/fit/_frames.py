@@ -32,6 +32,9 @@ DT = 0.02  # the paper pool's step (s)
 MIN_FRAMES = 3  # a clip (a picture is one frame)
 MIN_SIDE, MAX_SIDE = 32, 1920  # pixels per side of a clip's frames
 MAX_LATE = 30  # frames the clip may start late, at most
+# A picture of water at rest may show any moment of the rest, which still jiggles (the body
+# creeps on its contacts): it is matched against the candidate at time + 0.1 s x (0..4).
+PICTURE_MOMENTS, PICTURE_STEP = 5, 5
 
 
 @dataclass(frozen=True)
@@ -44,7 +47,8 @@ class FrameTarget:
         source: the file or folder the frames came from.
         fps: frames per second of the clip (None for a picture).
         start: simulated time of the first frame (s), before any late start.
-        max_late: the clip may start up to this many frames after ``start`` (found by the fit).
+        max_late: the clip may start up to this many frames after ``start`` (found by the fit);
+            a picture is compared with ``PICTURE_MOMENTS`` moments 0.1 s apart from ``start``.
         test: the `SettlingTest` (kind "pool") whose body is dropped.
         move: ((dx, dz), seconds) segments of the player, or ().
         camera: a preset name (str) or a `jaxwater.render.Camera`.
@@ -86,7 +90,7 @@ class FrameTarget:
 
     @property
     def steps_per_frame(self) -> int:
-        return 1 if self.fps is None else int(round(1.0 / (self.fps * DT)))
+        return PICTURE_STEP if self.fps is None else int(round(1.0 / (self.fps * DT)))
 
     def frame_steps(self, late: int = 0) -> np.ndarray:
         """Step index of each clip frame when the clip starts ``late`` frames late."""
@@ -325,7 +329,7 @@ def frame_target_from_dict(raw: dict, path: Path | None = None, text: str = "") 
         t = _number(tg.get("time", 6.0), _where(path, "target", "time", text))
         if not 0 < t <= 30:
             raise ValueError(f"{_where(path, 'target', 'time', text)}: must be in (0, 30] s")
-        start, max_late = t, 0
+        start, max_late = t, PICTURE_MOMENTS - 1
     else:
         if frames.shape[0] < MIN_FRAMES:
             raise ValueError(

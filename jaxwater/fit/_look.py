@@ -17,7 +17,10 @@ The method (derivative-free, over real moderngl renders of the real scene):
    third when the best stays near the centre, 4 rounds (10 candidates a round).
 3. **Profiles.** Each free parameter alone, the others at the best, over the whole box
    and finely around the best: the values whose distance stays within
-   ``best x (1 + 1e-3) + 1e-5`` of the best fit equally well. A parameter whose
+   ``best x (1 + 1e-3) + 1e-5`` of the best fit equally well (for a picture: within the
+   distance between moments 0.1 s apart of the best fit's own resting scene, which still
+   jiggles as its body creeps on its contacts; there the estimate of an identified
+   parameter is the middle of that range, in log). A parameter whose
    range reaches a bound of the box, or spans more than 20 % (hi / lo > 1.2), is reported as
    **unidentified**, with that range; a picture of the water at rest says nothing about
    damping, and its profile is flat from the dampings that have settled by then up to the
@@ -48,7 +51,7 @@ __all__ = ["FrameFitResult", "fit_frames", "look_distance"]
 
 COARSE = {1: 16, 2: 7, 3: 4}  # grid points per free dimension in the coarse search
 ROUNDS = 4
-EQUAL_REL, EQUAL_ABS = 1e-3, 1e-5  # distances within this of the best fit equally well
+EQUAL_REL, EQUAL_ABS = 1e-3, 1e-5  # distances within this of the best fit equally well (clips)
 SPAN = 1.2  # hi / lo above which a parameter is unidentified
 
 
@@ -73,6 +76,13 @@ def look_distance(target: np.ndarray, frames: np.ndarray, max_late: int) -> tupl
     d = [float(np.mean((t - c[k : k + f]) ** 2)) for k in range(max_late + 1)]
     k = int(np.argmin(d))
     return d[k], k
+
+
+def _jitter(frames: np.ndarray) -> float:
+    """Median look distance between the moments (frames) of one candidate."""
+    f = _features(frames)
+    d = [float(np.mean((f[i] - f[j]) ** 2)) for i in range(len(f)) for j in range(i + 1, len(f))]
+    return float(np.median(d)) if d else 0.0
 
 
 def _resize(frames: np.ndarray, size) -> np.ndarray:
@@ -342,11 +352,18 @@ def fit_frames(target: FrameTarget, *, progress: bool = True) -> FrameFitResult:
             h = h / 3
     # 3. profiles: each free parameter over the box and finely around the best
     equal = db * (1 + EQUAL_REL) + EQUAL_ABS
+    jitter = 0.0
+    if target.picture:
+        # a resting scene still jiggles: looks closer than its own moments are to each other
+        # cannot be told apart by one picture
+        own, _ = fine.look.render(fine.values(zb[None]))
+        jitter = _jitter(own[0])
+        equal = db + max(jitter, EQUAL_ABS)
     ranges, identified, profiles = {}, {}, {}
     for j, k in enumerate(names):
         xs = np.unique(
             np.clip(
-                np.concatenate([np.linspace(lo[j], hi[j], 7), zb[j] + np.linspace(-0.12, 0.12, 9)]),
+                np.concatenate([np.linspace(lo[j], hi[j], 7), zb[j] + np.linspace(-0.12, 0.12, 7)]),
                 lo[j],
                 hi[j],
             )
@@ -354,19 +371,25 @@ def fit_frames(target: FrameTarget, *, progress: bool = True) -> FrameFitResult:
         zs = np.repeat(zb[None], len(xs), 0)
         zs[:, j] = xs
         dz = fine(zs)
-        i0 = int(np.argmin(np.abs(xs - zb[j])))
-        a = b = i0
-        while a > 0 and dz[a - 1] <= equal:
-            a -= 1
-        while b < len(xs) - 1 and dz[b + 1] <= equal:
-            b += 1
+        # every profile value within the distance fits equally well (not only a connected
+        # run around the best: the distance of a jiggling scene is not smooth)
+        inside = np.flatnonzero(dz <= equal)
+        a = min(int(inside.min()), int(np.argmin(np.abs(xs - zb[j])))) if len(inside) else 0
+        b = max(int(inside.max()), int(np.argmin(np.abs(xs - zb[j])))) if len(inside) else 0
         # the edge of the range lies between the last point inside and the first outside
         rlo = xs[a] if a == 0 else 0.5 * (xs[a] + xs[a - 1])
         rhi = xs[b] if b == len(xs) - 1 else 0.5 * (xs[b] + xs[b + 1])
-        ranges[k] = (float(np.exp(rlo)), float(np.exp(rhi)))
+        ranges[k] = (float(np.exp(min(rlo, zb[j]))), float(np.exp(max(rhi, zb[j]))))
         at_bound = a == 0 or b == len(xs) - 1
         identified[k] = bool(not at_bound and math.exp(rhi - rlo) <= SPAN)
         profiles[k] = {"values": np.exp(xs).tolist(), "distance": dz.tolist()}
+    if target.picture:
+        # the distance of a jiggling scene is rugged within its floor: the middle of the range
+        # that fits equally well is a steadier estimate than the lowest point in it
+        for j, k in enumerate(names):
+            if identified[k]:
+                zb[j] = 0.5 * math.log(ranges[k][0] * ranges[k][1])
+        db = float(fine(zb[None])[0])
     bar.update()
     bar.close()
     late = fine.late(zb)
@@ -404,6 +427,7 @@ def fit_frames(target: FrameTarget, *, progress: bool = True) -> FrameFitResult:
             "coarse": {"candidates": len(grid), "size": list(coarse.look.size)},
             "zoom": {"rounds": ROUNDS, "candidates": len(fine.seen)},
             "equal_distance": equal,
+            "picture_jitter": jitter,
         },
         profiles=profiles,
     )
