@@ -230,6 +230,7 @@ class PoolWidget(RemoteFrameBuffer):
             self._gl.shutdown(wait=False)
             raise
         self.ripples = _render.Ripples()
+        self._camera_arg = camera  # a preset name is saved as that name (`save_look`)
         self.camera = _render.Camera.resolve(
             camera, self.scene.mesh.bounds, self.renderer.width / self.renderer.height
         )
@@ -256,11 +257,13 @@ class PoolWidget(RemoteFrameBuffer):
         self.damping_slider = _log_slider("damping", float(p.damping), DAMPING_RANGE)
         self.run_toggle = widgets.ToggleButton(value=True, description="running", icon="play")
         self.reset_button = widgets.Button(description="reset")
+        self.save_button = widgets.Button(description="save this look", icon="save")
         self.status = widgets.HTML()
         self.spring_slider.observe(self._on_slider, names="value")
         self.damping_slider.observe(self._on_slider, names="value")
         self.run_toggle.observe(self._on_run, names="value")
         self.reset_button.on_click(lambda _b: self.reset())
+        self.save_button.on_click(lambda _b: self.save_look())
         self._push_sliders()  # remember the starting values: the browser echoes them
         self._update_status()
 
@@ -269,7 +272,12 @@ class PoolWidget(RemoteFrameBuffer):
         """The frame buffer with its sliders, buttons and status line (an ipywidgets VBox)."""
         row = widgets.HBox([self.spring_slider, self.damping_slider])
         return widgets.VBox(
-            [self, row, widgets.HBox([self.run_toggle, self.reset_button]), self.status]
+            [
+                self,
+                row,
+                widgets.HBox([self.run_toggle, self.reset_button, self.save_button]),
+                self.status,
+            ]
         )
 
     def show(self, name: str = "pool") -> None:
@@ -405,6 +413,49 @@ class PoolWidget(RemoteFrameBuffer):
             self.message = "reset"
             self._update_status()
         self.request_draw()
+
+    def save_look(
+        self,
+        folder="my_look",
+        name: str = "my_look",
+        seconds: float = 2.0,
+        fps: float = 10.0,
+        size: tuple[int, int] = (320, 180),
+        mass: float = 2.0,
+        camera=None,
+    ):
+        """Save the look of the current spring and damping as a target to fit back: a clip
+        of a sphere of ``mass`` dropped into the pool (waves off), filmed by ``camera``
+        (None: this widget's camera), and its look TOML (`jaxwater.fit.save_look`; the parameters are not in it).
+        Rendered on the widget's OpenGL thread.
+
+        Returns:
+            The TOML's path (``jaxwater fit`` or `jaxwater.fit.fit_frames` fit it).
+        """
+        from .fit import save_look
+
+        p = self.scene.params
+        cam = self._camera_arg if isinstance(self._camera_arg, str) else self.camera
+        cam = cam if camera is None else camera
+        path = self._on_gl_thread(
+            lambda: save_look(
+                folder,
+                float(p.spring),
+                float(p.damping),
+                name=name,
+                mass=mass,
+                seconds=seconds,
+                fps=fps,
+                camera=cam,
+                size=size,
+            )
+        )
+        self.message = (
+            f"saved this look (spring {float(p.spring):.4g}, damping "
+            f"{float(p.damping):.4g}) as {path}"
+        )
+        self._update_status()
+        return path
 
     # ---- input -----------------------------------------------------------------------
     def press(self, key: str) -> None:
