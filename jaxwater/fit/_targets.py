@@ -379,12 +379,18 @@ def load_target(path: str | Path, curve_dirs=()) -> Target:
     return target_from_dict(raw, path=path, text=text, curve_dirs=curve_dirs)
 
 
-def target_from_dict(raw: dict, path: Path | None = None, text: str = "", curve_dirs=()) -> Target:
+def target_from_dict(raw: dict, path: Path | None = None, text: str = "", curve_dirs=()):
     """Check a target given as a dict with the TOML file's structure (see `load_target`).
 
-    A curve file is looked up inside the target's folder (or the working folder without a
-    path) and ``curve_dirs`` only (`resolve_curve`)."""
+    A ``[target]`` that names ``frames`` gives a `FrameTarget` (a look given as a clip or a
+    picture, ``jaxwater.fit._frames``); any other gives a `Target`. A curve file is looked
+    up inside the target's folder (or the working folder without a path) and ``curve_dirs``
+    only (`resolve_curve`)."""
     base = path.parent if path is not None else Path.cwd()
+    if isinstance(raw.get("target"), dict) and "frames" in raw["target"]:
+        from ._frames import frame_target_from_dict
+
+        return frame_target_from_dict(raw, path=path, text=text)
     for k, v in raw.items():
         if k in _SECTIONS:
             if not isinstance(v, dict):
