@@ -301,7 +301,11 @@ def frame_target_from_dict(raw: dict, path: Path | None = None, text: str = "") 
             "of PNGs or one PNG) relative to the target file"
         )
     wf = _where(path, "target", "frames", text)
-    frames = read_clip(base / tg["frames"], wf)
+    clip = base / tg["frames"]
+    if clip.exists() and not clip.resolve().is_relative_to(base.resolve()):
+        # the curve rule (`_targets.resolve_curve`): a shared look reads only beside itself
+        raise ValueError(f"{wf}: {tg['frames']} lies outside the target's folder {base}")
+    frames = read_clip(clip, wf)
     h, w_ = frames.shape[1:3]
     if not (MIN_SIDE <= w_ <= MAX_SIDE and MIN_SIDE <= h <= MAX_SIDE):
         raise ValueError(
