@@ -30,9 +30,18 @@ ABOVE = {
 }
 
 
+# fit's picture parts: looks given as frames and fitted against renders, and the atlas maps
+# with their rendered frames. They sit with the pictures (docs/architecture.md), and
+# `jaxwater.fit` loads them only when one of their names is used.
+FIT_PICTURES = ("fit/_frames.py", "fit/_look.py", "fit/_atlas_plot.py")
+
+
 def _top(module: Path) -> str:
     """The package-level name a file belongs to (``fit`` for fit/_solve.py)."""
-    return module.relative_to(PACKAGE).parts[0].removesuffix(".py")
+    rel = module.relative_to(PACKAGE)
+    if rel.as_posix() in FIT_PICTURES:
+        return "figures"
+    return rel.parts[0].removesuffix(".py")
 
 
 def _imported(path: Path, package: Path = PACKAGE) -> set[str]:
@@ -67,6 +76,17 @@ def test_no_layer_imports_one_above_it(layer):
             wrong = _imported(path) & set(ABOVE[layer])
             bad += [f"{path.relative_to(ROOT)} imports {', '.join(sorted(wrong))}"] if wrong else []
     assert not bad, bad
+
+
+def test_fit_loads_no_picture_part_until_one_is_used():
+    """The rest of fit/ imports the picture parts only inside functions that draw."""
+    for path in sorted((PACKAGE / "fit").glob("*.py")):
+        if path.relative_to(PACKAGE).as_posix() in FIT_PICTURES or path.name == "__init__.py":
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in tree.body:  # module level only
+            if isinstance(node, ast.ImportFrom) and node.module:
+                assert node.module.lstrip(".") not in ("_frames", "_look", "_atlas_plot"), path
 
 
 def test_the_checker_sees_relative_and_absolute_imports(tmp_path):
