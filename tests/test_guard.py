@@ -308,8 +308,8 @@ def test_fit_toml_messages_name_the_file_and_key(tmp_path, monkeypatch):
     assert "[fixed] dt" in load("unstable", base + "\n[fixed]\ndt = 0.5\n")
     assert "[free] spring" in load("stiff", base.replace("100.0]", "1e6]"))
     msg = load("start", base + "\n[start]\nspring = 1e9\n")
-    assert "start 1e+09 is outside the bound [2, 100] of [free] spring" in msg
+    assert "start 1000000000.0 is outside the bound [2.0, 100.0] of [free] spring" in msg
     # the same rule for a start given to the fit (the CLI's --start)
     target = _targets.target_from_dict(tomllib.loads(base))
-    with pytest.raises(ValueError, match=r"start 1e\+09 is outside the bound \[2, 100\]"):
+    with pytest.raises(ValueError, match=r"start 1000000000.0 is outside the bound \[2.0, 100.0\]"):
         _solve.fit_batch([target], [{"spring": 1e9}], progress=False)

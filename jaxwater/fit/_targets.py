@@ -190,9 +190,7 @@ def check_start(free: dict[str, tuple[float, float]], name: str, value: float, w
     lo, hi = free[name]
     x = float(value)
     if not (math.isfinite(x) and lo <= x <= hi):
-        raise ValueError(
-            f"{where}: start {x:g} is outside the bound [{lo:g}, {hi:g}] of [free] {name}"
-        )
+        raise ValueError(f"{where}: start {x} is outside the bound [{lo}, {hi}] of [free] {name}")
     return x
 
 
