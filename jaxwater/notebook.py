@@ -105,17 +105,6 @@ def setup_pyvista(backend: str | None = None) -> str:
 
 # ----------------------------------------------------------------------------- the pool widget
 
-# Keys (as the browser names them) -> direction on screen (right, forward).
-_KEYS = {
-    "w": (0, 1),
-    "arrowup": (0, 1),
-    "s": (0, -1),
-    "arrowdown": (0, -1),
-    "d": (1, 0),
-    "arrowright": (1, 0),
-    "a": (-1, 0),
-    "arrowleft": (-1, 0),
-}
 # Log-scaled sliders: equal drags multiply the value. Spring 2-400 spans soft to stiff water
 # (the solver is stable up to (2 / dt)^2 = 10,000 at dt = 0.02); damping 0.05-60 goes past
 # 1 / dt = 50, where the solver refuses, so that the refusal can be seen.
@@ -234,6 +223,7 @@ class PoolWidget(RemoteFrameBuffer):
             self._gl.shutdown(wait=False)
             raise
         self.ripples = _render.Ripples()
+        self._camera_arg = camera  # a preset name is saved as that name (`save_look`)
         self.camera = _render.Camera.resolve(
             camera, self.scene.mesh.bounds, self.renderer.width / self.renderer.height
         )
@@ -261,11 +251,13 @@ class PoolWidget(RemoteFrameBuffer):
         self.damping_slider = _log_slider("damping", float(p.damping), DAMPING_RANGE)
         self.run_toggle = widgets.ToggleButton(value=True, description="running", icon="play")
         self.reset_button = widgets.Button(description="reset")
+        self.save_button = widgets.Button(description="save this look", icon="save")
         self.status = widgets.HTML()
         self.spring_slider.observe(self._on_slider, names="value")
         self.damping_slider.observe(self._on_slider, names="value")
         self.run_toggle.observe(self._on_run, names="value")
         self.reset_button.on_click(lambda _b: self.reset())
+        self.save_button.on_click(lambda _b: self.save_look())
         self._push_sliders()  # remember the starting values: the browser echoes them
         self._update_status()
 
@@ -274,7 +266,12 @@ class PoolWidget(RemoteFrameBuffer):
         """The frame buffer with its sliders, buttons and status line (an ipywidgets VBox)."""
         row = widgets.HBox([self.spring_slider, self.damping_slider])
         return widgets.VBox(
-            [self, row, widgets.HBox([self.run_toggle, self.reset_button]), self.status]
+            [
+                self,
+                row,
+                widgets.HBox([self.run_toggle, self.reset_button, self.save_button]),
+                self.status,
+            ]
         )
 
     def show(self, name: str = "pool") -> None:
@@ -302,18 +299,7 @@ class PoolWidget(RemoteFrameBuffer):
     @property
     def move(self) -> np.ndarray:
         """(2,) world (x, z) direction from the held keys, relative to the camera."""
-        right = np.array([0.0, 0.0])
-        for k in self.held:
-            right += _KEYS[k]
-        n = np.linalg.norm(right)
-        if n == 0:
-            return np.zeros(2)
-        r, f = right / n
-        fwd = self.camera.forward[[0, 2]]
-        fwd = fwd / np.linalg.norm(fwd)
-        side = np.array([-fwd[1], fwd[0]])  # forward x up, on the ground: screen right
-        d = r * side + f * fwd
-        return d / max(1.0, float(np.linalg.norm(d)))
+        return self._sc.key_move(self.held, self.camera.forward[[0, 2]])
 
     # ---- parameters ------------------------------------------------------------------
     def set_params(self, spring=None, damping=None) -> bool:
@@ -411,6 +397,49 @@ class PoolWidget(RemoteFrameBuffer):
             self._update_status()
         self.request_draw()
 
+    def save_look(
+        self,
+        folder="my_look",
+        name: str = "my_look",
+        seconds: float = 2.0,
+        fps: float = 10.0,
+        size: tuple[int, int] = (320, 180),
+        mass: float = 2.0,
+        camera=None,
+    ):
+        """Save the look of the current spring and damping as a target to fit back: a clip
+        of a sphere of ``mass`` dropped into the pool (waves off), filmed by ``camera``
+        (None: this widget's camera), and its look TOML (`jaxwater.fit.save_look`; the parameters are not in it).
+        Rendered on the widget's OpenGL thread.
+
+        Returns:
+            The TOML's path (``jaxwater fit`` or `jaxwater.fit.fit_frames` fit it).
+        """
+        from .fit import save_look
+
+        p = self.scene.params
+        cam = self._camera_arg if isinstance(self._camera_arg, str) else self.camera
+        cam = cam if camera is None else camera
+        path = self._on_gl_thread(
+            lambda: save_look(
+                folder,
+                float(p.spring),
+                float(p.damping),
+                name=name,
+                mass=mass,
+                seconds=seconds,
+                fps=fps,
+                camera=cam,
+                size=size,
+            )
+        )
+        self.message = (
+            f"saved this look (spring {float(p.spring):.4g}, damping "
+            f"{float(p.damping):.4g}) as {path}"
+        )
+        self._update_status()
+        return path
+
     # ---- input -----------------------------------------------------------------------
     def press(self, key: str) -> None:
         """Hold a key (w a s d or ArrowUp/Down/Left/Right) as if pressed in the browser."""
@@ -449,8 +478,9 @@ class PoolWidget(RemoteFrameBuffer):
         try:
             kind = event.get("event_type") or event.get("type")
             if kind in ("key_down", "key_up"):
-                key = str(event.get("key", "")).lower()
-                if key in _KEYS:
+                # the browser's "ArrowUp" is the "up" of `jaxwater.scene.MOVE_KEYS`
+                key = str(event.get("key", "")).lower().removeprefix("arrow")
+                if key in self._sc.MOVE_KEYS:
                     with self.lock:
                         (self.held.add if kind == "key_down" else self.held.discard)(key)
                     self.request_draw()

@@ -263,21 +263,20 @@ def test_advance_arguments(tiny, move, n, point, force):
     assert all(np.isfinite(np.asarray(a)).all() for a in leaves if np.asarray(a).dtype.kind == "f")
 
 
-def test_play_keeps_the_last_good_frame():
-    """play's physics refuses a frame whose water or active bodies are not finite."""
-    from jaxwater.play._physics import _finite_frame
+def test_play_keeps_the_last_good_state(monkeypatch):
+    """play's physics keeps the state it had when the scene's guard finds a non-finite step."""
+    from jaxwater import scene as S
+    from jaxwater.play._physics import ScenePhysics
 
-    nv, nb = 4, 2
-    d = np.zeros(3 * nv + 11 * nb + 1, np.float32)
-    d[3 * nv + 10 * nb : 3 * nv + 11 * nb] = [1.0, 0.0]  # body 0 active, body 1 parked
-    assert _finite_frame(d, nv, nb)
-    parked = d.copy()
-    parked[3 * nv + 3] = np.nan  # the parked body's position: frozen, not drawn
-    assert _finite_frame(parked, nv, nb)
-    for i in (5, 3 * nv + 1, 3 * nv + 3 * nb + 2):  # water, an active position, its rotation
-        bad = d.copy()
-        bad[i] = np.inf
-        assert not _finite_frame(bad, nv, nb)
+    phys = ScenePhysics(drop_slots=0)
+    before = phys.state
+
+    def blows_up(*args, **kwargs):
+        raise _checks.NonFiniteError("advance: non-finite at step 1", step=1)
+
+    monkeypatch.setattr(S, "advance", blows_up)
+    assert phys.advance((0.0, 0.0), 2) is False
+    assert phys.state is before
 
 
 def test_fit_toml_messages_name_the_file_and_key(tmp_path, monkeypatch):

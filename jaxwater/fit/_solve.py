@@ -21,6 +21,7 @@ import functools
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -30,11 +31,10 @@ import numpy as np
 import optimistix as optx
 
 from .. import metrics as exact
-from .._water import _params_from
 from ._closed_form import closed_form_start
 from ._curve_metrics import METRICS, exact_metrics, smooth_metrics
 from ._result import NEEDS_SETTLED, FitResult, checked_result
-from ._settling import SettlingTest, probe_curve
+from ._settling import SettlingTest, unchecked_curve
 from ._targets import _SETTLE_MARGIN, PARAMS, Target, check_start, load_target
 
 __all__ = ["fit", "fit_batch", "levenberg_marquardt", "result_name"]
@@ -126,12 +126,16 @@ def _z_of(values, lo, hi, margin: float = 1e-4):
 
 def _model(spec: _Spec, z, args):
     p4 = args["base"].astype(z.dtype).at[jnp.array(spec.free_idx)].set(_theta(z, args))
-    params = _params_from(p4[0], p4[1], p4[2], p4[3])
-    # The box was checked stable when the target was read and _theta stays strictly inside
-    # it, so the rollout needs no traced checks (and its program stays cacheable on disk).
-    t, y = probe_curve(spec.test, params, None, spec.n_steps, checked=False)
-    mask = t <= spec.test.duration + 0.5 * params.dt  # samples are whole steps apart
-    return t, y, mask
+    # The box was checked stable when the target was read and _theta stays strictly inside it.
+    return unchecked_curve(spec.test, p4, spec.n_steps)
+
+
+def unsettled(settling_time, duration: float):
+    """Whether a curve has not settled within the run, by the fit's rule: no settling time,
+    or one later than `_targets._SETTLE_MARGIN` of the test's ``duration`` (the settled
+    tail and some margin must follow it). JAX arrays in, a bool array out."""
+    st = settling_time
+    return ~(jnp.isfinite(st) & (st <= _SETTLE_MARGIN * duration))
 
 
 # Which metrics are measured against the resting depth (see `_result.NEEDS_SETTLED`).
@@ -150,9 +154,8 @@ def _metric_residuals(spec, which, z, args):
         # resting-depth metric. Without this the exact loss of a still-swinging curve (its
         # last 5 % averaged as "the sag") can look like a match, and the polish, the choice
         # among candidates and the restarts' scan would all prefer it.
-        st = m["settling_time"]
-        unsettled = ~(jnp.isfinite(st) & (st <= _SETTLE_MARGIN * spec.test.duration))
-        r = jnp.where(unsettled & (args["on"] * _NEEDS_SETTLED > 0), 1e3, r)
+        late = unsettled(m["settling_time"], spec.test.duration)
+        r = jnp.where(late & (args["on"] * _NEEDS_SETTLED > 0), 1e3, r)
     return r
 
 
@@ -309,19 +312,27 @@ def _spread(target: Target, n: int = 8) -> list[dict[str, float]]:
     return [{k: float(v) for k, v in zip(names, pts[i])} for i in order]
 
 
-def _starts(target: Target, start) -> list[list[dict[str, float]]]:
-    """Rounds of starts: the given or closed-form start first; then spread restarts."""
-    if start is not None:
-        missing = [k for k in target.free if k not in start]
-        if missing:
-            raise ValueError(f"start must give every free parameter; missing {missing}")
-        for k in start:  # the TOML [start]'s rule
-            check_start(target.free, k, start[k], f"start {k}")
-        return [[{k: float(start[k]) for k in target.free}], _SPREAD]
-    if target.start:
-        return [[dict(target.start)], _SPREAD]
+def _atlas_start(target: Target, atlas) -> dict[str, float]:
+    """The free parameters of the atlas point nearest the target's look (its wanted
+    metrics, or a curve target's measured ones), kept inside the target's box."""
+    from ._sweep import Atlas, load_atlas
+
+    atlas = atlas if isinstance(atlas, Atlas) else load_atlas(atlas)
+    if atlas.test.get("kind") != target.test.kind:
+        raise ValueError(
+            f"start: the atlas sweeps a {atlas.test.get('kind')} test; the target is a "
+            f"{target.test.kind} test"
+        )
+    wanted, tol = _wanted(target)
+    p = atlas.nearest(wanted, tol)
+    return {k: float(np.clip(p[k], *target.free[k])) for k in target.free}
+
+
+def _wanted(target: Target) -> tuple[dict[str, float], dict[str, float]]:
+    """The metrics a start should match, with tolerances: the target's, or a curve target's
+    measured from a lightly smoothed copy of the curve."""
     if target.curve is None:
-        wanted = target.metrics
+        wanted = dict(target.metrics)
     else:
         # From a lightly smoothed copy of the curve: noise would fake crossings and peaks.
         t, y = target.curve
@@ -335,6 +346,27 @@ def _starts(target: Target, start) -> list[list[dict[str, float]]]:
     for k in wanted:
         if k in target.metrics:
             tolerances[k] = target.tolerance(k)
+    return wanted, tolerances
+
+
+def _starts(target: Target, start) -> list[list[dict[str, float]]]:
+    """Rounds of starts: the given, atlas or closed-form start first; then spread restarts."""
+    from ._sweep import Atlas
+
+    if isinstance(start, Atlas | str | Path):
+        return [[_atlas_start(target, start)], _SPREAD]
+    if start is not None:
+        missing = [k for k in target.free if k not in start]
+        if missing:
+            raise ValueError(f"start must give every free parameter; missing {missing}")
+        for k in start:  # the TOML [start]'s rule
+            check_start(target.free, k, start[k], f"start {k}")
+        return [[{k: float(start[k]) for k in target.free}], _SPREAD]
+    if target.start:
+        return [[dict(target.start)], _SPREAD]
+    if target.start_atlas is not None:
+        return [[_atlas_start(target, target.start_atlas)], _SPREAD]
+    wanted, tolerances = _wanted(target)
     try:
         cf = closed_form_start(target.test, wanted, target.free, target.fixed, tolerances)
     except (ValueError, ArithmeticError):
@@ -445,8 +477,10 @@ def fit(target, start=None, *, progress: bool = True, **kw) -> FitResult:
 
     Args:
         target: a `Target` or the path of a target TOML file (see ``fitting/README.md``).
-        start: optional {param: value} for every free parameter; default: the target's
-            [start], else the closed-form discrete start; if that is not reached, the 8
+        start: optional {param: value} for every free parameter, or a look atlas (an
+            `Atlas` or the path of its ``.nc``: the fit starts at its stable, settling point
+            nearest the wanted metrics, no closed form needed); default: the target's
+            [start] (values, or ``atlas = "file.nc"``), else the closed-form discrete start; if that is not reached, the 8
             best points of a coarse scan of the box. A start on (or within 2 % of the log
             box from) a bound begins 2 % inside it: at the bound itself the solver cannot
             move that parameter.
