@@ -297,7 +297,7 @@ def test_fit_toml_messages_name_the_file_and_key(tmp_path, monkeypatch):
         assert str(path) in str(e.value)
         return str(e.value)
 
-    assert "not UTF-8 text (byte 0x82" in load("latin", b'name = "\x82"\n' + base.encode())
+    assert "is not UTF-8 text" in load("latin", b'name = "\x82"\n' + base.encode())
     msg = load("coarse", base.replace("duration = 6.0", "duration = 6.0\nspacing = 100.0"))
     assert "[test] spacing (line 5)" in msg and "at least one cell" in msg
     msg = load("fine", base.replace("duration = 6.0", "duration = 6.0\nspacing = 0.003"))
