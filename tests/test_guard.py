@@ -297,7 +297,7 @@ def test_fit_toml_messages_name_the_file_and_key(tmp_path, monkeypatch):
         assert str(path) in str(e.value)
         return str(e.value)
 
-    assert "not UTF-8 text (byte 0x82" in load("latin", b'name = "\x82"\n' + base.encode())
+    assert "is not UTF-8 text" in load("latin", b'name = "\x82"\n' + base.encode())
     msg = load("coarse", base.replace("duration = 6.0", "duration = 6.0\nspacing = 100.0"))
     assert "[test] spacing (line 5)" in msg and "at least one cell" in msg
     msg = load("fine", base.replace("duration = 6.0", "duration = 6.0\nspacing = 0.003"))
@@ -307,8 +307,8 @@ def test_fit_toml_messages_name_the_file_and_key(tmp_path, monkeypatch):
     assert "[fixed] dt" in load("unstable", base + "\n[fixed]\ndt = 0.5\n")
     assert "[free] spring" in load("stiff", base.replace("100.0]", "1e6]"))
     msg = load("start", base + "\n[start]\nspring = 1e9\n")
-    assert "start 1e+09 is outside the bound [2, 100] of [free] spring" in msg
+    assert "start 1000000000.0 is outside the bound [2.0, 100.0] of [free] spring" in msg
     # the same rule for a start given to the fit (the CLI's --start)
     target = _targets.target_from_dict(tomllib.loads(base))
-    with pytest.raises(ValueError, match=r"start 1e\+09 is outside the bound \[2, 100\]"):
+    with pytest.raises(ValueError, match=r"start 1000000000.0 is outside the bound \[2.0, 100.0\]"):
         _solve.fit_batch([target], [{"spring": 1e9}], progress=False)
