@@ -7,7 +7,9 @@ default click force) at random points of the pool, from a fixed seed. After each
 counts the non-finite values of the whole state (and of the bodies at every step), the
 fastest body at any step, the fastest vertex at the chunk's end, and the
 process's resident memory (RSS). Prints a table of a few checkpoints and writes a plot of the
-three over the run (``JAXWATER_SOAK_OUT``, default ``out/bench/soak.png``).
+three over the run (``JAXWATER_SOAK_OUT``, default ``out/bench/soak.png``). A body that leaves
+the pool over its open side is dropped back in after the chunk (`drop_again`), so all 16
+stay in play.
 Run: python benchmarks/bench_soak.py  (``JAXWATER_SOAK_STEPS`` for a shorter run).
 """
 
@@ -59,12 +61,27 @@ def _stats(state: S.SceneState, bodies=None) -> tuple[int, float, float, int]:
     vw = np.asarray(state.water.velocity)
     body = float(np.nanmax(np.linalg.norm(vb, axis=-1)))
     water = float(np.nanmax(np.linalg.norm(vw, axis=-1)))
-    return nan, body, water, int(np.count_nonzero(np.asarray(state.bodies.active)))
+    return nan, body, water, int(np.count_nonzero(~np.asarray(state.bodies.active)))
+
+
+def drop_again(scene, state, rng):
+    """Every body that left the pool (deactivated by `scene`'s leaving stage) is dropped
+    back in at a random place 2 units above the water, as `jaxwater play` drops bodies, so
+    all 16 stay in play for the whole run."""
+    for i in np.flatnonzero(~np.asarray(state.bodies.active)):
+        for _ in range(20):
+            pos = (rng.uniform(-5.5, 4.5), 2.0, rng.uniform(-8.5, 8.5))
+            try:
+                state = S.drop(scene, state, int(i), pos)
+                break
+            except ValueError:  # against a wall: another place
+                continue
+    return state
 
 
 def soak(n_steps: int = N_STEPS, seed: int = SEED):
-    """Rows (step, t, non-finite values, max body speed, max vertex speed, active bodies,
-    RSS MiB, s)."""
+    """Rows (step, t, non-finite values, max body speed, max vertex speed, bodies that left
+    the pool in the chunk (dropped back in after it), RSS MiB, s)."""
     from tqdm.auto import tqdm
 
     scene = sixteen_bodies()
@@ -79,6 +96,7 @@ def soak(n_steps: int = N_STEPS, seed: int = SEED):
         stats = _stats(state, bodies)
         rss = proc.memory_info().rss / 2**20
         rows.append(((k + 1) * CHUNK, float(state.t), *stats, rss, time.perf_counter() - t0))
+        state = drop_again(scene, state, rng)
     return rows
 
 
@@ -94,7 +112,7 @@ def plot(rows, path: Path) -> Path:
     axes[0].set(xlabel="step", ylabel="non-finite values", title="NaN / inf in the state")
     axes[1].plot(a[:, 0], a[:, 3], label="fastest body")
     axes[1].plot(a[:, 0], a[:, 4], label="fastest vertex")
-    axes[1].plot(a[:, 0], a[:, 5], ":", color="0.4", label="active bodies (count)")
+    axes[1].plot(a[:, 0], a[:, 5], ":", color="0.4", label="bodies that left the pool (count)")
     axes[1].set(
         xlabel="step", ylabel="speed (units / s)", title="Max speed in each chunk of 2000 steps"
     )
@@ -120,9 +138,10 @@ def main() -> list:
     with Steal() as steal:
         rows = soak()
     print(
-        "| step | play time (s) | non-finite | max body speed | max vertex speed | RSS MiB | wall s |"
+        "| step | play time (s) | non-finite | max body speed | max vertex speed "
+        "| left the pool (chunk) | RSS MiB | wall s |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     picks = sorted({0, 1, len(rows) // 4, len(rows) // 2, 3 * len(rows) // 4, len(rows) - 1})
     for i in picks:
         s, t, nan, vb, vw, act, rss, w = rows[i]
