@@ -84,7 +84,9 @@ def soak(n_steps: int = N_STEPS, seed: int = SEED):
     the pool in the chunk (dropped back in after it), RSS MiB, s)."""
     from tqdm.auto import tqdm
 
-    scene = sixteen_bodies()
+    # dropped bodies land hard: vertices move up to ~1.5 units sideways, beyond the default
+    # exact ray-cast window of 3 cells (simulate refuses such a run); 6 cells as the study
+    scene = sixteen_bodies(collider_window=6)
     rng = np.random.default_rng(seed)
     proc = psutil.Process()
     state = scene.initial_state()
