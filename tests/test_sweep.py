@@ -282,3 +282,34 @@ def test_the_shipped_atlas_toml_loads():
     axes = grid_axes(spec.grid)
     assert [len(a) for a in axes.values()] == [64, 64]
     assert spec.test.n_steps(0.02) == 500 and spec.test.pool == (15.0, 20.0)
+
+
+def test_a_fit_starts_from_the_atlas_nearest_point():
+    """A look from hidden parameters: one solve from a far start (a corner of the box) does
+    not reach it; from the atlas's nearest point `fit` reaches it with its first start. The
+    atlas runs at the module's compiled chunk; both solves share one compiled solver."""
+    from tqdm.auto import tqdm
+
+    from jaxwater.fit import _solve, fit, target_from_dict
+
+    grid = {"spring": {"log": [5.0, 80.0, 6]}, "damping": {"log": [1.0, 20.0, 6]}}
+    atlas = sweep(TEST, grid, fixed={"mass": 2.0}, chunk=CHUNK, progress=False)
+    t, y = probe_curve(TEST, WaterParams(25.0, 7.0), None, 150)
+    m = exact_metrics(t, y)
+    want = {k: float(m[k]) for k in ("sag", "settling_time")}
+    spec = {
+        "test": {"kind": "landing", "mass": 2.0, "duration": 3.0, "pool": [3.0, 3.0]},
+        "target": want,
+        "free": {"spring": [5.0, 80.0], "damping": [1.0, 20.0]},
+    }
+    tg = target_from_dict(spec)
+    far_start = {"spring": 79.0, "damping": 1.05}
+    with tqdm(disable=True) as bar:
+        (o,) = _solve._solve_rows([(tg, far_start)], 60, 100, bar)
+    far = _solve._finish(tg, far_start, o)
+    near = fit(tg, start=atlas, progress=False)
+    assert not far.success, far.table()
+    assert near.success and near.solver["starts_tried"] == 1, near.table()
+    assert near.start == {k: v for k, v in atlas.nearest(want).items() if k in tg.free}
+    with pytest.raises(FileNotFoundError, match="atlas file"):
+        target_from_dict({**spec, "start": {"atlas": "missing.nc"}}, path=ROOT / "x.toml")

@@ -329,7 +329,7 @@ def _atlas_start(target: Target, atlas) -> dict[str, float]:
             f"{target.test.kind} test"
         )
     wanted, tol = _wanted(target)
-    p = atlas.nearest(wanted, tol)
+    p = atlas.nearest(wanted, tol, at={"mass": target.test.mass})
     return {k: float(np.clip(p[k], *target.free[k])) for k in target.free}
 
 

@@ -232,9 +232,10 @@ class Atlas:
         idx = np.unravel_index(index, self.shape) if np.ndim(index) == 0 else tuple(index)
         return {k: float(v[idx]) for k, v in self.data.items()}
 
-    def nearest(self, wanted: dict[str, float], tolerances=None) -> dict[str, float]:
+    def nearest(self, wanted: dict[str, float], tolerances=None, at=None) -> dict[str, float]:
         """The stable, settling point whose metrics are closest to ``wanted``
         (sum of squared errors, each over its tolerance; default 5 % of the wanted value).
+        ``at`` {swept parameter: value} keeps to the grid values nearest those.
 
         Returns all parameters of that point (`point`); ValueError when none qualifies.
         """
@@ -247,6 +248,13 @@ class Atlas:
             s = tol.get(k, max(abs(float(v)), 1e-3) * 0.05)
             cost = cost + ((self.data[k] - float(v)) / s) ** 2
         ok = (self.data["stable"] == 1) & (self.data["never_settles"] == 0) & np.isfinite(cost)
+        for k, v in (at or {}).items():
+            if k in self.axes:
+                a = self.axes[k]
+                near = np.arange(len(a)) == int(np.argmin(np.abs(a - float(v))))
+                shape = [1] * len(self.axes)
+                shape[list(self.axes).index(k)] = len(a)
+                ok = ok & near.reshape(shape)
         if not np.any(ok):
             raise ValueError("no stable, settling point of the atlas has those metrics")
         return self.point(int(np.argmin(np.where(ok, cost, np.inf))))
