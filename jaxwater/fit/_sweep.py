@@ -298,8 +298,11 @@ def load_atlas(path) -> Atlas:
     if not path.is_file():
         raise FileNotFoundError(f"atlas file {path} does not exist")
     with netcdf_file(path, "r", mmap=False) as f:
-        attrs = f._attributes  # the global attributes (scipy's documented attribute store)
-        if "jaxwater_key" not in attrs:
+        # netcdf_file exposes the global attributes as attributes of the file object
+        attrs = {
+            k: getattr(f, k, None) for k in ("jaxwater_key", "jaxwater_test", "jaxwater_fixed")
+        }
+        if any(v is None for v in attrs.values()):
             raise ValueError(f"{path}: not a jaxwater atlas (no jaxwater_key attribute)")
         dec = lambda b: b.decode() if isinstance(b, bytes) else b
         dims = f.variables[MEASURES[0]].dimensions
