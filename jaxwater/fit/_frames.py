@@ -596,7 +596,7 @@ def render_look(
     move=(),
 ) -> np.ndarray:
     """Frames (F, H, W, 3) uint8 of the pool look: a body of ``mass`` dropped at the pool's
-    centre (`jaxwater.scene.simulate` of a ``kind = "pool"`` test's scene), the player moved
+    centre (`jaxwater.scene.advance` of a ``kind = "pool"`` test's scene), the player moved
     along ``move`` (((dx, dz), seconds) segments), drawn by `jaxwater.render.Renderer`.
 
     A clip has frames at start, start + 1 / fps, ... covering ``seconds``; a ``picture`` is
@@ -630,9 +630,12 @@ def render_look(
     with Renderer(*size) as r:
         at = 0
         for s in steps:
-            if s > at:
-                st, _ = S.simulate(sc, S.Controls(moves[at:s]), state=st, record=None)
-                at = s
+            while at < s:  # `scene.advance`: one compilation serves every run length
+                n = 1
+                while at + n < s and n < 64 and np.array_equal(moves[at + n], moves[at]):
+                    n += 1
+                st = S.advance(sc, st, moves[at], n_steps=n)
+                at += n
             out.append(r.render(figures.frame(sc, st), camera).copy())
     return np.stack(out)
 
