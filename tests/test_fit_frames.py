@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -32,9 +33,15 @@ LATE = 3  # frames the damaged clip starts late
 def _raw(frames, **target):
     return {
         "test": {"kind": "pool", "mass": 2.0},
-        "target": {"frames": str(frames), "camera": CAM_TOML, **target},
+        "target": {"frames": Path(frames).name, "camera": CAM_TOML, **target},
         "free": dict(BOX),
     }
+
+
+def _target(frames, raw=None, **target):
+    """The target of a look TOML beside ``frames`` (a clip is read from the TOML's folder)."""
+    raw = _raw(frames, **target) if raw is None else raw
+    return target_from_dict(raw, path=Path(frames).parent / "look.toml")
 
 
 def _close(got, want, rel):
@@ -95,7 +102,7 @@ def stiff_clip(folder):
 
 def test_exact_clip_recovers_spring_and_damping_within_5_percent(stiff_clip):
     d, _ = stiff_clip
-    tg = target_from_dict(_raw(d, fps=FPS, max_late=0))
+    tg = _target(d, fps=FPS, max_late=0)
     r = _look.fit_frames(tg, progress=False)
     assert r.success and r.late == 0
     assert _close(r.params["spring"], 50.0, 0.05), r.params
@@ -113,7 +120,7 @@ def damaged(folder):
     rng = np.random.default_rng(0)
     bad = frames[LATE:].astype(float) * 0.9 + rng.normal(0.0, 4.0, frames[LATE:].shape)
     path = save_mp4(folder / "damaged.mp4", list(np.clip(bad, 0, 255).astype(np.uint8)), FPS, 5)
-    tg = target_from_dict(_raw(path, fps=FPS, max_late=4))
+    tg = _target(path, fps=FPS, max_late=4)
     return tg, _look.fit_frames(tg, progress=False)
 
 
@@ -143,7 +150,7 @@ def picture(folder):
 
 
 def test_picture_pins_spring_and_reports_damping_unidentified(picture):
-    tg = target_from_dict(_raw(picture, time=6.0))
+    tg = _target(picture, time=6.0)
     assert tg.picture
     r = _look.fit_frames(tg, progress=False)
     assert _close(r.params["spring"], 30.0, 0.05), r.params
@@ -157,27 +164,27 @@ def test_picture_pins_spring_and_reports_damping_unidentified(picture):
 # ---- bad input: each error names its key --------------------------------------------------
 def test_wrong_size(picture):
     with pytest.raises(ValueError, match=r"\[target\] frames.*160 x 90.*size is 320 x 180"):
-        target_from_dict(_raw(picture, time=6.0, size=[320, 180]))
+        _target(picture, time=6.0, size=[320, 180])
     small = picture.with_name("tiny.png")
     save_png(small, np.zeros((20, 30, 3), np.uint8))
     with pytest.raises(ValueError, match=r"\[target\] frames.*30 x 20 pixels"):
-        target_from_dict(_raw(small, time=6.0))
+        _target(small, time=6.0)
 
 
 def test_too_few_frames(tmp_path):
     two = [np.full((90, 160, 3), v, np.uint8) for v in (0, 200)]  # (a GIF merges equal frames)
     gif = save_gif(tmp_path / "two.gif", two, fps=5)
     with pytest.raises(ValueError, match=r"\[target\] frames.*at least 3 frames; got 2"):
-        target_from_dict(_raw(gif, fps=FPS))
+        _target(gif, fps=FPS)
 
 
 def test_unreadable_and_missing_files(tmp_path):
     bad = tmp_path / "clip.mp4"
     bad.write_bytes(b"not a video")
     with pytest.raises(ValueError, match=r"\[target\] frames.*cannot read clip.mp4"):
-        target_from_dict(_raw(bad, fps=FPS))
+        _target(bad, fps=FPS)
     with pytest.raises(FileNotFoundError, match=r"\[target\] frames"):
-        target_from_dict(_raw(tmp_path / "none.mp4", fps=FPS))
+        _target(tmp_path / "none.mp4", fps=FPS)
 
 
 def test_a_camera_that_sees_no_water(picture):
@@ -185,21 +192,21 @@ def test_a_camera_that_sees_no_water(picture):
     raw = _raw(picture, time=6.0)
     raw["target"]["camera"] = away
     with pytest.raises(ValueError, match=r"\[target\] camera.*sees no water"):
-        target_from_dict(raw)
+        _target(picture, raw)
 
 
-def test_bad_timing_keys_name_the_key(stiff_clip, picture, tmp_path):
+def test_bad_timing_keys_name_the_key(stiff_clip, picture):
     d, _ = stiff_clip
     with pytest.raises(ValueError, match=r"\[target\] fps.*50 divided by a whole number"):
-        target_from_dict(_raw(d, fps=7))
+        _target(d, fps=7)
     with pytest.raises(ValueError, match=r"\[target\].*a clip needs fps"):
-        target_from_dict(_raw(d))
+        _target(d)
     with pytest.raises(ValueError, match=r"\[target\] fps.*a picture"):
-        target_from_dict(_raw(picture, fps=5))
-    toml = tmp_path / "look.toml"
+        _target(picture, fps=5)
+    toml = d.parent / "bad_key.toml"
     toml.write_text(
-        f'[test]\nkind = "pool"\nmass = 2.0\n[target]\nframes = "{d}"\nfps = 5\nspeed = 3\n'
+        f'[test]\nkind = "pool"\nmass = 2.0\n[target]\nframes = "{d.name}"\nfps = 5\nspeed = 3\n'
         "[free]\nspring = [5, 100]\n"
     )
-    with pytest.raises(ValueError, match=r"look.toml: \[target\] speed \(line 7\): unknown key"):
+    with pytest.raises(ValueError, match=r"bad_key.toml: \[target\] speed \(line 7\): unknown key"):
         load_target(toml)
