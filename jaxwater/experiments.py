@@ -10,7 +10,7 @@ for the large capsule): peak depth, steady sag at rest, settling time after the 
 the largest count of flipped (inverted) triangles, the steepest slope, and the body's path.
 
 ``jaxwater experiments [--out DIR]`` prints the table and writes ``experiments.json``,
-``experiments.csv`` and ``experiments.png`` (atomically).
+``experiments.csv`` and ``experiments.png`` (atomically, as one set).
 
 What the rule causes (measured; tests/test_experiments.py holds each claim). The paper's
 project re-casts the push point on the deformed surface every step (hit point + hit normal *
@@ -58,7 +58,7 @@ import numpy as np
 
 from . import metrics
 from ._collider import raycast_down
-from ._io import atomic_path, write_json, write_text
+from ._io import atomic_path, output_set, write_json, write_text
 from .scene import Controls, Scene, body_arrays, paper_pool, simulate, water_vertices
 
 __all__ = [
@@ -70,6 +70,7 @@ __all__ = [
     "player_path",
     "run_all",
     "run_experiment",
+    "surface_measures",
 ]
 
 EXPERIMENTS: tuple[str, ...] = (
@@ -235,33 +236,60 @@ def _depth_under(scene: Scene, water: np.ndarray, pos: np.ndarray, body_index: i
     )
 
 
+def surface_measures(triangles, rest, spacing, shape, water, xp=np):
+    """Flipped triangles, steepest slope and roughness of rest + displacement frames.
+
+    The Figure 5 study's measures of the surface, written once over an array namespace:
+    NumPy here, `jax.numpy` inside a sweep's compiled rollout.
+
+    Args:
+        triangles: (T, 3) vertex indices. rest: (V, 3) rest positions. spacing: grid
+            spacing (world units). shape: (nx, nz) vertices of the grid.
+        water: (..., V, 3) displacements (any leading axes: frames).
+        xp: the array namespace (``numpy`` or ``jax.numpy``).
+
+    Returns:
+        (flipped, slope, roughness), each of shape (...): triangles whose normal has y <= 0
+        (inverted), the steepest face slope (degrees), and the RMS of the discrete
+        Laplacian of the heights over the grid's interior (1 / world units; 0 for a plane).
+    """
+    p = rest + water
+    a, b, c = (xp.take(p, triangles[:, i], axis=-2) for i in range(3))
+    n = xp.cross(b - a, c - a)
+    ny = n[..., 1]
+    flipped = xp.sum(ny <= 0.0, axis=-1)
+    cos = xp.clip(xp.abs(ny) / xp.maximum(xp.linalg.norm(n, axis=-1), 1e-12), 0.0, 1.0)
+    slope = xp.degrees(xp.arccos(xp.min(cos, axis=-1)))
+    nx, nz = shape
+    hgt = water[..., 1].reshape(water.shape[:-2] + (nx, nz))
+    lap = (
+        hgt[..., 2:, 1:-1]
+        + hgt[..., :-2, 1:-1]
+        + hgt[..., 1:-1, 2:]
+        + hgt[..., 1:-1, :-2]
+        - 4.0 * hgt[..., 1:-1, 1:-1]
+    ) / (spacing * spacing)
+    rough = xp.sqrt(xp.mean(lap * lap, axis=(-2, -1)))
+    return flipped, slope, rough
+
+
+def _surface(scene: Scene, water: np.ndarray):
+    m = scene.mesh
+    return surface_measures(
+        np.asarray(m.triangles), np.asarray(m.rest), m.spacing, m.shape, water, np
+    )
+
+
 def _mesh_metrics(scene: Scene, water: np.ndarray):
     """(T,) flipped triangles and steepest slope (degrees) of rest + displacement frames."""
-    tri = np.asarray(scene.mesh.triangles)
-    p = np.asarray(scene.mesh.rest)[None] + water  # (T, V, 3)
-    a, b, c = p[:, tri[:, 0]], p[:, tri[:, 1]], p[:, tri[:, 2]]
-    n = np.cross(b - a, c - a)
-    ny = n[..., 1]
-    flipped = np.sum(ny <= 0.0, axis=1)
-    cos = np.clip(np.abs(ny) / np.maximum(np.linalg.norm(n, axis=-1), 1e-12), 0.0, 1.0)
-    slope = np.degrees(np.arccos(np.min(cos, axis=1)))
+    flipped, slope, _ = _surface(scene, water)
     return flipped.astype(int), slope
 
 
 def _roughness(scene: Scene, water: np.ndarray) -> np.ndarray:
     """(T,) RMS of the discrete Laplacian of the heights (rest + displacement) over the
     grid's interior, per frame (units^-1: height curvature; 0 for a plane)."""
-    nx, nz = scene.mesh.shape
-    hgt = water[:, :, 1].reshape(-1, nx, nz)
-    h = scene.mesh.spacing
-    lap = (
-        hgt[:, 2:, 1:-1]
-        + hgt[:, :-2, 1:-1]
-        + hgt[:, 1:-1, 2:]
-        + hgt[:, 1:-1, :-2]
-        - 4.0 * hgt[:, 1:-1, 1:-1]
-    ) / (h * h)
-    return np.sqrt(np.mean(lap * lap, axis=(1, 2)))
+    return _surface(scene, water)[2]
 
 
 def run_experiment(
@@ -384,20 +412,21 @@ def format_table(results) -> str:
 
 
 def write_results(results, out: Path) -> dict[str, Path]:
-    """Write experiments.json, experiments.csv and experiments.png into ``out`` (atomic)."""
+    """Write experiments.json, experiments.csv and experiments.png into ``out`` as one set
+    (`jaxwater._io.output_set`: after a kill the three are all old or all new)."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "json": write_json(out / "experiments.json", [r.to_json() for r in results]),
-    }
     buf = io.StringIO()
     rows = [r.row() for r in results]
     wr = csv.DictWriter(buf, fieldnames=list(rows[0]))
     wr.writeheader()
     wr.writerows(rows)
-    paths["csv"] = write_text(out / "experiments.csv", buf.getvalue())
-    paths["png"] = _plot(results, out / "experiments.png")
-    return paths
+    with output_set(out) as s:
+        paths = {
+            "json": write_json(s.path("experiments.json"), [r.to_json() for r in results]),
+            "csv": write_text(s.path("experiments.csv"), buf.getvalue()),
+            "png": _plot(results, s.path("experiments.png")),
+        }
+    return {k: s.final(p) for k, p in paths.items()}
 
 
 def _plot(results, path: Path) -> Path:
@@ -453,13 +482,25 @@ def register(parser) -> None:
 
 
 def main(args) -> int:
+    from ._io import check_out_dir
+
+    check_out_dir(args.out, "--out")
+    for name in args.only or ():
+        if name not in EXPERIMENTS:
+            raise ValueError(
+                f"--only: unknown experiment {name!r}; choose from {', '.join(EXPERIMENTS)}"
+            )
     if args.study:
         rows = inversion_study()
         table = format_study(rows)
         print(table)
-        out = Path(args.out)
-        print(f"json: {write_json(out / 'inversion_study.json', rows)}")
-        print(f"md: {write_text(out / 'inversion_study.md', table + chr(10))}")
+        with output_set(Path(args.out)) as s:  # the JSON and the table: one set
+            written = {
+                "json": write_json(s.path("inversion_study.json"), rows),
+                "md": write_text(s.path("inversion_study.md"), table + chr(10)),
+            }
+        for k, p in written.items():
+            print(f"{k}: {s.final(p)}")
         return 0
     results = run_all(args.only, push_mode=args.mode, waves=args.waves)
     print(format_table(results))

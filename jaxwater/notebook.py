@@ -28,6 +28,8 @@ import ipywidgets as widgets
 import numpy as np
 from jupyter_rfb import RemoteFrameBuffer
 
+from ._checks import MAX_CLICK_FORCE, NonFiniteError
+
 __all__ = [
     "BACKEND_ENV",
     "PYVISTA_BACKENDS",
@@ -103,17 +105,6 @@ def setup_pyvista(backend: str | None = None) -> str:
 
 # ----------------------------------------------------------------------------- the pool widget
 
-# Keys (as the browser names them) -> direction on screen (right, forward).
-_KEYS = {
-    "w": (0, 1),
-    "arrowup": (0, 1),
-    "s": (0, -1),
-    "arrowdown": (0, -1),
-    "d": (1, 0),
-    "arrowright": (1, 0),
-    "a": (-1, 0),
-    "arrowleft": (-1, 0),
-}
 # Log-scaled sliders: equal drags multiply the value. Spring 2-400 spans soft to stiff water
 # (the solver is stable up to (2 / dt)^2 = 10,000 at dt = 0.02); damping 0.05-60 goes past
 # 1 / dt = 50, where the solver refuses, so that the refusal can be seen.
@@ -133,8 +124,10 @@ def _check_pool_args(steps_per_frame, click_force) -> None:
     if not 1 <= steps_per_frame <= 16:
         raise ValueError(f"steps_per_frame must be an int in [1, 16]; got {steps_per_frame}")
     cf = float(click_force)
-    if not (np.isfinite(cf) and cf >= 0):
-        raise ValueError(f"click_force must be finite and >= 0 (newtons); got {click_force!r}")
+    if not (np.isfinite(cf) and 0 <= cf <= MAX_CLICK_FORCE):
+        raise ValueError(
+            f"click_force must be in [0, {MAX_CLICK_FORCE:g}] newtons; got {click_force!r}"
+        )
 
 
 def _current_egl_context():
@@ -241,6 +234,7 @@ class PoolWidget(RemoteFrameBuffer):
         self._last_frame = None  # the last rendered frame, (H, W, 3) uint8
         self.frames = 0
         self.steps = 0
+        self.blowups = 0  # steps the finite-state guard refused (the state was kept)
         self.running = True
         self.message = ""
         self.last_error: str | None = None
@@ -305,18 +299,7 @@ class PoolWidget(RemoteFrameBuffer):
     @property
     def move(self) -> np.ndarray:
         """(2,) world (x, z) direction from the held keys, relative to the camera."""
-        right = np.array([0.0, 0.0])
-        for k in self.held:
-            right += _KEYS[k]
-        n = np.linalg.norm(right)
-        if n == 0:
-            return np.zeros(2)
-        r, f = right / n
-        fwd = self.camera.forward[[0, 2]]
-        fwd = fwd / np.linalg.norm(fwd)
-        side = np.array([-fwd[1], fwd[0]])  # forward x up, on the ground: screen right
-        d = r * side + f * fwd
-        return d / max(1.0, float(np.linalg.norm(d)))
+        return self._sc.key_move(self.held, self.camera.forward[[0, 2]])
 
     # ---- parameters ------------------------------------------------------------------
     def set_params(self, spring=None, damping=None) -> bool:
@@ -495,8 +478,9 @@ class PoolWidget(RemoteFrameBuffer):
         try:
             kind = event.get("event_type") or event.get("type")
             if kind in ("key_down", "key_up"):
-                key = str(event.get("key", "")).lower()
-                if key in _KEYS:
+                # the browser's "ArrowUp" is the "up" of `jaxwater.scene.MOVE_KEYS`
+                key = str(event.get("key", "")).lower().removeprefix("arrow")
+                if key in self._sc.MOVE_KEYS:
                     with self.lock:
                         (self.held.add if kind == "key_down" else self.held.discard)(key)
                     self.request_draw()
@@ -535,15 +519,21 @@ class PoolWidget(RemoteFrameBuffer):
         with self.lock:
             if self.running:
                 click, self.pending_click = self.pending_click, None
-                self.state = self._sc.advance(
-                    self.scene,
-                    self.state,
-                    self.move,
-                    self.steps_per_frame,
-                    click_point=click,
-                    click_force=self.click_force if click is not None else 0.0,
-                )
-                self.steps += self.steps_per_frame
+                try:
+                    self.state = self._sc.advance(
+                        self.scene,
+                        self.state,
+                        self.move,
+                        self.steps_per_frame,
+                        click_point=click,
+                        click_force=self.click_force if click is not None else 0.0,
+                    )
+                    self.steps += self.steps_per_frame
+                except NonFiniteError as e:
+                    # the guard: keep the last good state (advance is pure) and say why
+                    self.blowups += 1
+                    self.message = f"refused: {e}; kept the last good state"
+                    self._update_status(error=True)
             verts = self._sc.water_vertices(self.scene, self.state)
             bodies = self._sc.body_arrays(self.scene, self.state)
             t = float(self.state.t)

@@ -49,7 +49,7 @@ import numpy as np
 from jax import lax
 from jaxtyping import Array, Float
 
-from . import _pipeline
+from . import _checks, _pipeline
 from . import bodies as _b
 from ._collider import Boxes, box_contacts, contact_window, unity_pool
 from ._mesh import Mesh, float_dtype, grid_mesh
@@ -60,8 +60,10 @@ from ._water import (
     _check_params_concrete,
     _checked,
     _from_rows,
+    _is_concrete,
     _rest_rows,
     _to_rows,
+    largest_stable_dt,
 )
 from ._waves import Waves, wave_height
 from .bodies import Bodies, Body, BodyState
@@ -69,6 +71,7 @@ from .bodies import Bodies, Body, BodyState
 __all__ = [
     "CLICK_OFFSET",
     "MAX_VELOCITY_CHANGE",
+    "MOVE_KEYS",
     "PLAYER_SPEED",
     "PUSH_MODES",
     "PUSH_NORMALS",
@@ -86,6 +89,18 @@ __all__ = [
 ]
 
 PUSH_MODES = ("paper", "contact")
+# Held keys that move the player: name -> (right, forward) on the screen (`key_move`);
+# `Controls.from_keys` reads the same pairs as world (x, z).
+MOVE_KEYS: dict[str, tuple[float, float]] = {
+    "w": (0.0, 1.0),
+    "up": (0.0, 1.0),
+    "s": (0.0, -1.0),
+    "down": (0.0, -1.0),
+    "d": (1.0, 0.0),
+    "right": (1.0, 0.0),
+    "a": (-1.0, 0.0),
+    "left": (-1.0, 0.0),
+}
 PUSH_NORMALS = ("face", "interpolated")
 IMPACT_PUSHES = ("every", "first", "off")
 _PARAM_NAMES = ("spring", "damping", "force_offset", "dt", "wave_speed")
@@ -138,6 +153,8 @@ class Controls(eqx.Module):
         for name, a in (("move", move), ("click_points", cp), ("click_forces", cf)):
             if not isinstance(a, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(a))):
                 raise ValueError(f"Controls.{name} must be finite")
+        if not isinstance(cf, jax.core.Tracer) and n:
+            _check_click_force("Controls.click_forces", np.asarray(cf))
         if not isinstance(move, jax.core.Tracer) and n:
             longest = float(jnp.max(jnp.linalg.norm(move, axis=-1)))
             if longest > 1.0 + 1e-5:
@@ -167,16 +184,7 @@ class Controls(eqx.Module):
             names = k.split("+") if "+" in k or k in ("up", "down", "left", "right") else list(k)
             d = np.zeros(2)
             for name in names:
-                step = {
-                    "w": (0, 1),
-                    "up": (0, 1),
-                    "s": (0, -1),
-                    "down": (0, -1),
-                    "d": (1, 0),
-                    "right": (1, 0),
-                    "a": (-1, 0),
-                    "left": (-1, 0),
-                }.get(name.lower())
+                step = MOVE_KEYS.get(name.lower())
                 if step is None:
                     raise ValueError(f"keys[{i}]: unknown key {name!r}; use w a s d or arrows")
                 d += step
@@ -212,10 +220,42 @@ class Controls(eqx.Module):
         return Controls(self.move, cp, cf)
 
 
+def key_move(held, forward_xz=(0.0, -1.0)) -> np.ndarray:
+    """The (2,) world (x, z) move of the held `MOVE_KEYS` for a camera looking along
+    ``forward_xz`` on the water: forward keys go along it, right keys to its right seen from
+    above, so the keys follow the screen whatever the camera. Unit length, or zero."""
+    right, fwd = 0.0, 0.0
+    for k in held:
+        if k in MOVE_KEYS:
+            r, f = MOVE_KEYS[k]
+            right, fwd = right + r, fwd + f
+    fx, fz = float(forward_xz[0]), float(forward_xz[1])
+    norm = math.hypot(fx, fz)
+    fx, fz = (0.0, -1.0) if norm < 1e-9 else (fx / norm, fz / norm)
+    # right of forward (fx, fz) seen from above (y up) is (-fz, fx).
+    v = np.array([fwd * fx - right * fz, fwd * fz + right * fx])
+    n = float(np.hypot(*v))
+    return v / n if n > 1e-9 else np.zeros(2)
+
+
 def _check_steps(name, n, minimum: int = 0) -> int:
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < minimum:
         raise ValueError(f"{name} must be an int >= {minimum}; got {n!r}")
+    if n > _checks.MAX_STEPS:
+        raise ValueError(f"{name} must be at most {_checks.MAX_STEPS:.0e}; got {n!r}")
     return int(n)
+
+
+def _check_click_force(name: str, force) -> None:
+    """A click's force must lie in [0, MAX_CLICK_FORCE] newtons (the CLI's limit too): a
+    click of 1e10 N turns the water into NaN within a step."""
+    f = np.asarray(force, np.float64)
+    bad = ~((f >= 0) & (f <= _checks.MAX_CLICK_FORCE))
+    if bad.any():
+        raise ValueError(
+            f"{name} must be in [0, {_checks.MAX_CLICK_FORCE:g}] newtons; got "
+            f"{_checks._first(f, bad)}"
+        )
 
 
 def _finite(name: str, value) -> float:
@@ -384,11 +424,24 @@ class Scene(eqx.Module):
         waves = Waves.none() if waves is None else waves
         if not isinstance(waves, Waves):
             raise TypeError(f"waves must be jaxwater Waves; got {type(waves).__name__}")
-        specs = list(bodies)
+        try:
+            specs = list(bodies)
+        except TypeError:
+            raise TypeError(f"bodies must be a sequence of Body; got {bodies!r}") from None
+        if not specs:
+            raise ValueError(
+                "bodies must hold at least one Body (for a pool without bodies, give a parked "
+                "slot: bodies.sphere(active=False, position=...))"
+            )
         for name, val in (("gravity", gravity), ("water_density", water_density)):
             v = _finite(name, val)
             if not v > 0:
                 raise ValueError(f"{name} must be finite and > 0; got {val!r}")
+            _checks.in_dtype(name, v, float_dtype())
+        if float(gravity) > _checks.MAX_GRAVITY:
+            raise ValueError(
+                f"gravity must be at most {_checks.MAX_GRAVITY:g} world units / s^2; got {gravity!r}"
+            )
         for name, val in (
             ("linear_drag", linear_drag),
             ("angular_drag", angular_drag),
@@ -406,8 +459,10 @@ class Scene(eqx.Module):
                 raise ValueError(f"player_climb must be None or >= 0 (units / s); got {pc}")
             player_climb = pc
         floor_y = _finite("floor_y", floor_y)
-        if not floor_y < 0:
-            raise ValueError(f"floor_y must be finite and < 0 (below the water); got {floor_y}")
+        if not -1e6 <= floor_y < 0:
+            raise ValueError(
+                f"floor_y must be in [-1e6, 0) world units (below the water); got {floor_y}"
+            )
         self.substeps = _check_steps("substeps", substeps, 1)
         self.iterations = _check_steps("iterations", iterations, 1)
         self.collider_window = _check_steps("collider_window", collider_window, 1)
@@ -601,7 +656,9 @@ def paper_pool(
         h = float(wave_height(wv, x, z, 0.0)) if wv.n_waves else 0.0
         return (x, max(y, h + r + 0.02), z)
 
-    px, py, pz = player_position
+    px, py, pz = _b._vec("player_position", player_position, 3)
+    if body_position is not None:
+        body_position = _b._vec("body_position", body_position, 3)
     specs = [_b.sphere(2.0, 0.5, lift(px, py, pz, 0.5), color=_b.PURPLE)]
     smalls, larges = [], []
     if body in ("small", "both"):
@@ -636,6 +693,18 @@ def _check_state(scene: Scene, state: SceneState) -> None:
             f"state.water.displacement must be ({v}, 3) for this mesh; got "
             f"{state.water.displacement.shape}"
         )
+    parts = {
+        "water.displacement": state.water.displacement,
+        "water.velocity": state.water.velocity,
+        "bodies.position": state.bodies.position,
+        "bodies.orientation": state.bodies.orientation,
+        "bodies.velocity": state.bodies.velocity,
+        "bodies.angular_velocity": state.bodies.angular_velocity,
+        "t": state.t,
+    }
+    for name, a in parts.items():
+        if _is_concrete(a) and not np.isfinite(np.asarray(a)).all():
+            raise ValueError(f"state.{name} must be finite; it holds NaN or inf")
 
 
 def _to_scene_state(rows, bs, t) -> SceneState:
@@ -700,15 +769,69 @@ def simulate(
         raise ValueError(f"record must be 'state', 'bodies', None or a function; got {record!r}")
     state = scene.initial_state() if state is None else state
     _check_state(scene, state)
+    leaves = jax.tree_util.tree_leaves((scene, controls, state))
+    if all(_is_concrete(a) for a in leaves):
+        # concrete: in chunks that Ctrl-C can stop, each checked finite (the guard)
+        return _guarded_simulate(scene, controls, state, n_steps, every, record)
     if record is None and n_steps > 0:  # nothing to keep between steps: one chunk of all
         every = n_steps
-    final, recs, reach = _simulate(scene, controls, state, n_steps, every, record)
+    final, recs, reach, _ = _simulate(scene, controls, state, n_steps, every, record)
     _check_reach(scene, reach)
     return final, recs
 
 
+# A concrete `simulate` longer than this many steps (a second or so of scene steps on one CPU
+# core) runs in chunks of it, one compiled call each (a single executable for every chunk:
+# the last, shorter one is padded and masked), so that Ctrl-C stops it between chunks.
+_SCENE_CHUNK = 1024
+
+
+def _guarded_simulate(scene, controls, state, n_steps, every, record):
+    chunk = max(every, _SCENE_CHUNK // every * every)
+    if n_steps <= chunk:
+        e = n_steps if record is None and n_steps > 0 else every
+        final, recs, reach, bad = _simulate(scene, controls, state, n_steps, e, record)
+        _raise_nonfinite(scene, "simulate", int(bad), n_steps, controls.click_forces)
+        _check_reach(scene, reach)
+        return final, recs
+    e = chunk if record is None else every
+    done, out = 0, []
+    while done < n_steps:
+        n = min(chunk, n_steps - done)
+        part = jax.tree_util.tree_map(
+            lambda a, n=n, d=done: jnp.pad(
+                a[d : d + n], [(0, chunk - n)] + [(0, 0)] * (a.ndim - 1)
+            ),
+            controls,
+        )
+        nv, base = jnp.asarray(n, jnp.int32), jnp.asarray(done, jnp.int32)
+        state, recs, reach, bad = _simulate(scene, part, state, chunk, e, record, nv, base)
+        _raise_nonfinite(scene, "simulate", int(bad), n_steps, controls.click_forces)
+        _check_reach(scene, reach)
+        if record is not None:
+            out.append(jax.tree_util.tree_map(lambda a, k=n // e: a[:k], recs))
+        done += n
+    if record is None:
+        return state, None
+    return state, jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *out)
+
+
+def _finite_carry(carry):
+    """Whether every value of a step's carry (water rows, bodies, t) is finite."""
+    rows, bs, t = carry
+    parts = (*rows, bs.position, bs.orientation, bs.velocity, bs.angular_velocity, t)
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in parts]))
+
+
+def _guard(bad, i, carry):
+    """The first non-finite step so far (1-based; -1 while all are finite)."""
+    return jnp.where((bad < 0) & ~_finite_carry(carry), i + 1, bad)
+
+
 @eqx.filter_jit
-def _simulate(scene, controls, state, n_steps, every, record):
+def _simulate(scene, controls, state, n_steps, every, record, n_valid=None, base=0):
+    # n_valid (traced): steps past it keep the state (the padded tail of the last chunk);
+    # base: the chunk's first step, for the guard's step count.
     scene = _checked_scene(scene)
     rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
     n_out = n_steps // every
@@ -716,9 +839,13 @@ def _simulate(scene, controls, state, n_steps, every, record):
     xs = jax.tree_util.tree_map(lambda a: a.reshape((n_out, every) + a.shape[1:]), ctrls)
 
     def inner(c, ctrl):
-        carry, reach = c
-        carry, _, r = _pipeline.step(scene, rest, carry, ctrl)
-        return (carry, jnp.maximum(reach, r)), None
+        carry, reach, bad, i = c
+        new, _, r = _pipeline.step(scene, rest, carry, ctrl)
+        if n_valid is not None:
+            live = i < n_valid
+            new = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, carry)
+            r = jnp.where(live, r, reach)
+        return (new, jnp.maximum(reach, r), _guard(bad, base + i, new), i + 1), None
 
     def outer(c, ctrl):
         c, _ = lax.scan(inner, c, ctrl)
@@ -726,8 +853,48 @@ def _simulate(scene, controls, state, n_steps, every, record):
 
     carry0 = (_to_rows(state.water), state.bodies, state.t)
     reach0 = jnp.zeros((), state.t.dtype)
-    (carry, reach), recs = lax.scan(outer, (carry0, reach0), xs, length=n_out)
-    return _to_scene_state(*carry), recs, reach
+    c0 = (carry0, reach0, jnp.asarray(-1, jnp.int32), jnp.asarray(0, jnp.int32))
+    (carry, reach, bad, _), recs = lax.scan(outer, c0, xs, length=n_out)
+    return _to_scene_state(*carry), recs, reach, bad
+
+
+def _raise_nonfinite(scene: Scene, where: str, bad: int, n_steps: int, click_forces) -> None:
+    """The guard's error: the first non-finite step and the likely cause."""
+    if bad < 0:
+        return
+    dt = float(scene.params.dt)
+    raise _checks.NonFiniteError(
+        f"{where}: the scene became non-finite (NaN or inf) at step {bad} of {n_steps} "
+        f"(t = {bad * dt:.6g} s after the start); likely cause: "
+        f"{_scene_cause(scene, click_forces)}",
+        step=bad,
+    )
+
+
+def _scene_cause(scene: Scene, click_forces) -> str:
+    """A likely cause of a non-finite scene state, for the guard's message."""
+    p = scene.params
+    s, c, h = float(p.spring), float(p.damping), float(p.dt)
+    cf = np.asarray(click_forces, np.float64)
+    click = float(cf.max()) if cf.size else 0.0
+    mass = np.asarray(scene.bodies.mass, np.float64)
+    heavy = float(mass.max()) if mass.size else 0.0
+    if max(h * math.sqrt(s) / 2.0, c * h) > 0.95:
+        return (
+            f"dt = {h:.6g} s is close to the water's stability limit "
+            f"{largest_stable_dt(s, c):.6g} s; use a smaller dt"
+        )
+    if click * h * h > 0.1:
+        return f"a click of {click:.4g} N (it moves a vertex by about F dt^2 per step)"
+    if heavy * float(scene.gravity) * h * h / max(s * h * h, 1e-30) > 100.0:
+        return (
+            f"a body of {heavy:.4g} kg presses the water down by about m g / spring = "
+            f"{heavy * float(scene.gravity) / s:.3g} world units (too heavy for spring {s:.4g})"
+        )
+    return (
+        f"a body driven through the water or an extreme spring/damping (spring {s:.6g}, "
+        f"damping {c:.6g}, dt {h:.6g}, largest click {click:.4g} N, heaviest body {heavy:.4g} kg)"
+    )
 
 
 def _check_reach(scene: Scene, reach) -> None:
@@ -758,6 +925,8 @@ def step(scene: Scene, state: SceneState, move=(0.0, 0.0), click_point=None, cli
         The next `SceneState`. (The collider bound is not checked here: see `simulate`.)
     """
     ft = state.t.dtype
+    if _is_concrete(click_force):
+        _check_click_force("click_force", click_force)
     ctrl = (
         jnp.asarray(move, ft),
         jnp.zeros(3, ft) if click_point is None else jnp.asarray(click_point, ft),
@@ -783,8 +952,12 @@ def advance(
 ) -> SceneState:
     """n_steps fixed steps with one constant control, in one compiled call.
 
-    For interactive loops: call every frame; n_steps is a traced trip count, so one
-    compilation serves every n_steps (not differentiable in reverse mode: use `simulate`).
+    For interactive loops (`jaxwater play`, the notebook pool): call every frame. One
+    compilation serves a scene's structure: n_steps is a traced trip count and the
+    parameters are traced leaves, so another n_steps, spring, damping or wave speed runs the
+    same executable. The parameters are checked here, in Python, so the executable carries
+    no error callback and JAX's persistent compilation cache can keep it between processes.
+    Not differentiable in reverse mode: use `simulate`.
 
     Args:
         scene, state: the `Scene` and its current `SceneState`.
@@ -805,18 +978,20 @@ def advance(
     cp = np.zeros(3) if click_point is None else np.asarray(click_point, dtype=float)
     if cp.shape != (3,) or not np.all(np.isfinite(cp)):
         raise ValueError(f"click_point must be 3 finite numbers; got {click_point!r}")
-    cf = float(click_force)
-    if not math.isfinite(cf):
-        raise ValueError(f"click_force must be finite; got {click_force!r}")
+    try:
+        cf = float(click_force)
+    except (TypeError, ValueError):
+        raise TypeError(f"click_force must be a number (newtons); got {click_force!r}") from None
+    _check_click_force("click_force", cf)
     _check_state(scene, state)
-    out, reach = _advance(
-        scene,
-        state,
-        jnp.asarray(mv, ft),
-        jnp.asarray(cp, ft),
-        jnp.asarray(cf, ft),
-        jnp.asarray(n_steps, jnp.int32),
+    _check_params_concrete(
+        *(getattr(scene.params, k) for k in _PARAM_NAMES), spacing=scene.mesh.spacing
     )
+    # NumPy arguments: jit takes them as they are (a jnp.asarray is a dispatch each).
+    args = (mv.astype(ft), cp.astype(ft), np.asarray(cf, ft), np.asarray(n_steps, np.int32))
+    out, reach, bad = _advance(scene, state, *args)
+    # An interactive loop keeps ``state`` (unchanged: the step is pure) when this raises.
+    _raise_nonfinite(scene, "advance", int(bad), n_steps, np.asarray([cf]))
     _check_reach(scene, reach)
     return out
 
@@ -826,20 +1001,21 @@ _ADVANCE_TRACES = 0  # how many times `_advance` was traced (compiled); for test
 
 @eqx.filter_jit
 def _advance(scene, state, move, cp, cf, n_steps):
-    # n_steps is a traced int32: one executable serves every n (a dynamic trip count).
+    # n_steps is a traced int32: one executable serves every n (a dynamic trip count). The
+    # parameters were checked by `advance` (no traced checks: no host callback).
     global _ADVANCE_TRACES
     _ADVANCE_TRACES += 1
-    scene = _checked_scene(scene)
     rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
 
-    def body(_, c):
-        carry, reach = c
+    def body(i, c):
+        carry, reach, bad = c
         carry, _, r = _pipeline.step(scene, rest, carry, (move, cp, cf))
-        return carry, jnp.maximum(reach, r)
+        return carry, jnp.maximum(reach, r), _guard(bad, i, carry)
 
     carry0 = (_to_rows(state.water), state.bodies, state.t)
-    carry, reach = lax.fori_loop(0, n_steps, body, (carry0, jnp.zeros((), state.t.dtype)))
-    return _to_scene_state(*carry), reach
+    c0 = (carry0, jnp.zeros((), state.t.dtype), jnp.asarray(-1, jnp.int32))
+    carry, reach, bad = lax.fori_loop(0, n_steps, body, c0)
+    return _to_scene_state(*carry), reach, bad
 
 
 # ----------------------------------------------------------------------------- for renderers

@@ -48,8 +48,8 @@ from .._water import (
 )
 
 __all__ = [
-    "KINDS",
     "SHAPES",
+    "TEST_KINDS",
     "TEST_PUSHES",
     "SettlingTest",
     "depth_under_body",
@@ -57,7 +57,7 @@ __all__ = [
     "probe_curve_np",
 ]
 
-KINDS = ("landing", "release", "impact", "pool")
+TEST_KINDS = ("landing", "release", "impact", "pool")
 TEST_PUSHES = ("recast", "fixed")  # how a settling test places its push (the first: default)
 SHAPES = ("sphere", "capsule")  # a pool test's body
 # The paper's bodies: the small sphere (radius 0.5) and the large capsule (Unity scale 3).
@@ -101,33 +101,25 @@ class SettlingTest(eqx.Module):
     height: float = eqx.field(static=True, default=0.5)
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"test kind must be one of {', '.join(KINDS)}; got {self.kind!r}")
+        for name, allowed in (
+            ("kind", TEST_KINDS),
+            ("push", TEST_PUSHES + (None,)),
+            ("shape", SHAPES),
+        ):
+            if getattr(self, name) not in allowed:
+                names = ", ".join(a for a in allowed if a)
+                raise ValueError(f"test {name} must be one of {names}; got {getattr(self, name)!r}")
         if self.push is None:
             object.__setattr__(self, "push", "fixed" if self.kind == "release" else "recast")
-        if self.push not in TEST_PUSHES:
-            raise ValueError(
-                f"test push must be one of {', '.join(TEST_PUSHES)}; got {self.push!r}"
-            )
-        if self.shape not in SHAPES:
-            raise ValueError(f"test shape must be one of {', '.join(SHAPES)}; got {self.shape!r}")
         if self.kind == "pool":
             if self.push != "recast":
                 raise ValueError("a pool test re-casts its pushes as the pool does (push 'recast')")
             if tuple(self.pool) != (15.0, 20.0) or self.spacing != 0.5:
                 raise ValueError("a pool test runs on the paper's pool (15 x 20 at 0.5)")
             r0, h0 = SHAPE_SIZES[self.shape]
-            if self.radius is None:
-                object.__setattr__(self, "radius", r0)
+            object.__setattr__(self, "radius", r0 if self.radius is None else self.radius)
             if self.half_length is None:
                 object.__setattr__(self, "half_length", h0)
-            for name in ("radius", "height") + (
-                ("half_length",) if self.shape == "capsule" else ()
-            ):
-                v = getattr(self, name)
-                ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                if not ok or v < 0 or (name == "radius" and v == 0):
-                    raise ValueError(f"test {name} must be a finite number > 0; got {v!r}")
         if self.kind == "release" and self.push == "recast":
             # At a vertex the re-cast hit normal jumps between the triangles around it, so
             # the resting state under a re-cast push is a 2-cycle, not a unique start.
@@ -135,12 +127,17 @@ class SettlingTest(eqx.Module):
                 "test push 'recast' is for landing and impact; a release starts from the "
                 "resting state under a fixed push point (use push = 'fixed')"
             )
-        for name in ("mass", "duration", "speed"):
+        sizes = ("radius", "half_length", "height") if self.kind == "pool" else ()
+        for name in ("mass", "duration", "speed", "spacing", *sizes):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"test {name} must be a finite number; got {v!r}")
-            if v <= 0:
+                raise ValueError(f"test {name} must be a number (finite); got {v!r}")
+            if v < 0 or (v == 0 and name not in ("half_length", "height")):
                 raise ValueError(f"test {name} must be > 0; got {v!r}")
+        if len(self.pool) != 2 or not all(isinstance(v, int | float) and v > 0 for v in self.pool):
+            raise ValueError(
+                f"test pool must be [size_x, size_z] > 0 in world units; got {self.pool}"
+            )
 
     @property
     def force(self) -> float:
@@ -177,8 +174,11 @@ def _centre_push(force) -> Pushes:
     return Pushes(jnp.zeros((1, 3)), jnp.array([[0.0, 1.0, 0.0]]), jnp.reshape(force, (1,)))
 
 
-def _recast_pushes(mesh: Mesh, state: WaterState, force) -> Pushes:
-    """The paper's project: ray cast down at the body's (x, z) = (0, 0), push at hit point."""
+def _push(mesh: Mesh, state: WaterState, push: str, force) -> Pushes:
+    """The test's push of ``force`` newtons: "fixed" (`_centre_push`) or "recast" (the paper's
+    project: ray cast down at the body's (x, z) = (0, 0), push at the hit point)."""
+    if push == "fixed":
+        return _centre_push(force)
     pos = mesh.rest.astype(state.displacement.dtype) + state.displacement
     h, n = surface_at(mesh, pos, jnp.zeros(1), jnp.zeros(1))
     pts = jnp.stack([jnp.zeros(1), h, jnp.zeros(1)], axis=-1)
@@ -206,8 +206,9 @@ def _resting_state(params: WaterParams, mesh: Mesh, push: str, force) -> WaterSt
 
     def accel(u):
         st = WaterState(displacement=u, velocity=jnp.zeros_like(u))
-        pushes = _centre_push(force) if push == "fixed" else _recast_pushes(mesh, st, force)
-        return _from_rows(_step_rows(unit, rest, _to_rows(st), pushes)).velocity
+        return _from_rows(
+            _step_rows(unit, rest, _to_rows(st), _push(mesh, st, push, force))
+        ).velocity
 
     def body(_, u):
         return 0.5 * u + 0.5 * accel(u) / params.spring
@@ -216,33 +217,48 @@ def _resting_state(params: WaterParams, mesh: Mesh, push: str, force) -> WaterSt
     return WaterState(displacement=u, velocity=jnp.zeros_like(u))
 
 
-def _probe_rollout(params, mesh, state0, forces, n_steps, idx, push, checked):
+def _probe_rollout(
+    params, mesh, state0, forces, n_steps, idx, push, checked, record=None, record_every=1
+):
     """The y displacement of vertex ``idx`` after each step, full mesh, the water step itself.
 
     forces: (n_steps,) newtons per step of one push at the pool centre, made as ``push``
     says ("fixed": at the rest surface, normal up; "recast": ray cast on the deformed
     surface every step), or None for no push. JAX differentiates the scan (forward mode for
-    the fit's Jacobian, reverse mode too).
+    the fit's Jacobian, reverse mode too). With ``record`` (a function of the (V, 3)
+    displacement), returns (ys, records): records after every ``record_every``-th step,
+    stacked (n_steps // record_every of them).
     """
     # The pushes are made here from finite values, so only the parameters need checks.
     params = _checked(params) if checked else params
     ft = state0.displacement.dtype
     rest = _rest_rows(mesh, ft)
 
-    def pushes_of(rows, f):
-        if forces is None:
-            return Pushes.none()
-        if push == "recast":
-            return _recast_pushes(mesh, _from_rows(rows), f)
-        return _centre_push(f)
-
     def body(rows, f):
-        rows = _step_rows(params, rest, rows, pushes_of(rows, f))
+        pushes = Pushes.none() if forces is None else _push(mesh, _from_rows(rows), push, f)
+        rows = _step_rows(params, rest, rows, pushes)
         return rows, rows[1][idx]
 
-    xs = None if forces is None else jnp.broadcast_to(jnp.asarray(forces, ft), (n_steps,))
-    _, ys = lax.scan(body, _to_rows(state0), xs, length=n_steps)
-    return ys
+    if forces is None:
+        xs = jnp.zeros((n_steps,), ft)
+    else:
+        xs = jnp.broadcast_to(jnp.asarray(forces, ft), (n_steps,))
+    if record is None:
+        _, ys = lax.scan(body, _to_rows(state0), xs, length=n_steps)
+        return ys
+
+    def block(rows, fs):  # record_every steps, then one record
+        rows, ys = lax.scan(body, rows, fs)
+        return rows, (ys, record(_from_rows(rows).displacement))
+
+    nb = n_steps // record_every
+    head = xs[: nb * record_every].reshape(nb, record_every)
+    rows, (ys, recs) = lax.scan(block, _to_rows(state0), head)
+    ys = ys.reshape(-1)
+    if nb * record_every < n_steps:
+        _, tail = lax.scan(body, rows, xs[nb * record_every :])
+        ys = jnp.concatenate([ys, tail])
+    return ys, recs
 
 
 def probe_curve(
@@ -252,6 +268,9 @@ def probe_curve(
     n_steps=None,
     *,
     checked: bool = True,
+    mass=None,
+    record=None,
+    record_every: int = 1,
 ):
     """The test's probe curve: depth of the vertex under the push over time, full mesh.
 
@@ -266,31 +285,42 @@ def probe_curve(
             target is read and whose bounded transform stays strictly inside it). A compiled
             program without those checks has no error callbacks, so JAX's persistent cache
             can keep it for the next process.
+        mass: the body's mass (kg) in place of ``test.mass``; may be traced (a sweep over
+            mass vmaps it). None: ``test.mass``.
+        record: optional function of the mesh's (V, 3) displacement after each step, whose
+            values are returned stacked over the steps (the sweep's surface measures).
+        record_every: call ``record`` after every this many steps (static int >= 1).
 
     Returns:
         (t, depth), each (n_steps + 1,): t = dt * [0, 1, ..., n_steps] seconds, depth in world
-        units (positive = pushed down), the first sample being the starting state.
+        units (positive = pushed down), the first sample being the starting state. With
+        ``record``: (t, depth, records), records with a leading axis
+        n_steps // record_every.
     """
     mesh = test.mesh() if mesh is None else mesh
     if n_steps is None:
         n_steps = test.n_steps(float(np.asarray(params.dt)))
     if test.kind == "pool":
-        return _pool_curve(test, params, n_steps, checked)
+        return _pool_curve(test, params, n_steps, checked, mass, record, record_every)
     idx = mesh.nearest_vertex(0.0, 0.0)
-    force = test.force
+    m = test.mass if mass is None else mass
+    force = m * GRAVITY
     if test.kind == "landing":
         state0, forces = WaterState.rest(mesh), jnp.full((n_steps,), force)
     elif test.kind == "release":
         state0, forces = _resting_state(params, mesh, test.push, force), None
     else:  # impact: impulse J = m * speed in the first step, F = J / dt for one step
-        f0 = test.mass * test.speed / params.dt
+        f0 = m * test.speed / params.dt
         state0 = WaterState.rest(mesh)
         forces = jnp.zeros((n_steps,), dtype=jnp.result_type(f0)).at[0].set(f0)
-    ys = _probe_rollout(params, mesh, state0, forces, n_steps, idx, test.push, checked)
+    ys = _probe_rollout(
+        params, mesh, state0, forces, n_steps, idx, test.push, checked, record, record_every
+    )
+    ys, recs = ys if record is not None else (ys, None)
     y0 = state0.displacement[idx, 1]
     depth = -jnp.concatenate([y0[None], ys])
     t = params.dt * jnp.arange(n_steps + 1, dtype=depth.dtype)
-    return t, depth
+    return (t, depth) if record is None else (t, depth, recs)
 
 
 def depth_under_body(scene, state, index: int = 1):
@@ -310,17 +340,38 @@ def _pool_scene(test: SettlingTest):
         return test.scene()
 
 
-def _pool_curve(test: SettlingTest, params: WaterParams, n_steps: int, checked: bool):
+def _pool_curve(test, params, n_steps: int, checked: bool, mass, record, record_every):
     """A pool test's probe curve: `jaxwater.scene.simulate` of ``test.scene()`` with ``params``
-    (traced: jacfwd, vmap and grad go through the scene), depth under the body."""
+    (traced: jacfwd, vmap and grad go through the scene), depth under the body. ``mass``
+    (may be traced) replaces the body's mass, its moments of inertia scaled with it (a body
+    of one shape); ``record`` as in `probe_curve` (a pool test records after every step:
+    ``record_every`` must be 1)."""
     from .. import scene as _scene
 
     params = _checked(params) if checked else params
     sc = _pool_scene(test).replace(params=params)
-    _, d = _scene.simulate(sc, _scene.Controls.idle(n_steps), record=depth_under_body)
+    if mass is not None:
+        bd, k = sc.bodies, 1  # the test's body follows the player
+        ratio = jnp.asarray(mass, bd.mass.dtype) / bd.mass[k]
+        sc = eqx.tree_at(
+            lambda s: (s.bodies.mass, s.bodies.inertia),
+            sc,
+            (bd.mass.at[k].multiply(ratio), bd.inertia.at[k].multiply(ratio)),
+        )
+    if record_every != 1:
+        raise ValueError("a pool test records its surface after every step (record_every 1)")
+    if record is None:
+        rec = depth_under_body
+    else:
+
+        def rec(scene, state):
+            return depth_under_body(scene, state), record(state.water.displacement)
+
+    _, d = _scene.simulate(sc, _scene.Controls.idle(n_steps), record=rec)
+    d, recs = d if record is not None else (d, None)
     depth = jnp.concatenate([jnp.zeros((1,), d.dtype), d])
     t = params.dt * jnp.arange(n_steps + 1, dtype=depth.dtype)
-    return t, depth
+    return (t, depth) if record is None else (t, depth, recs)
 
 
 def probe_curve_np(test: SettlingTest, params: WaterParams) -> tuple[np.ndarray, np.ndarray]:
@@ -333,19 +384,24 @@ def probe_curve_np(test: SettlingTest, params: WaterParams) -> tuple[np.ndarray,
     p4 = [float(np.asarray(v)) for v in leaves]
     _check_params_concrete(*p4)
     n_steps = test.n_steps(p4[3])
-    t, y = _probe_fn(test, n_steps)(jnp.asarray(p4, float_dtype()))
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    keep = t <= test.duration + 0.5 * p4[3]
-    return t[keep], y[keep]
+    t, y, keep = map(np.asarray, _probe_fn(test, n_steps)(jnp.asarray(p4, float_dtype())))
+    return t[keep].astype(float), y[keep].astype(float)
+
+
+def unchecked_curve(test: SettlingTest, p4, n_steps: int):
+    """`probe_curve` of p4 = (spring, damping, force_offset, dt) without traced checks, and
+    the mask of its samples within ``test.duration``: (t, depth, mask).
+
+    For callers that checked the parameters in Python (the fit's box is checked stable when
+    the target is read; the landscape's grid is built stable); without error callbacks the
+    compiled program can be kept in JAX's persistent cache.
+    """
+    params = _params_from(p4[0], p4[1], p4[2], p4[3])
+    t, y = probe_curve(test, params, None, n_steps, checked=False)
+    return t, y, t <= test.duration + 0.5 * params.dt  # samples are whole steps apart
 
 
 @functools.lru_cache(maxsize=64)
 def _probe_fn(test: SettlingTest, n_steps: int):
-    """Jitted unchecked probe curve of p4 = (spring, damping, force_offset, dt)."""
-
-    def run(p4):
-        params = _params_from(p4[0], p4[1], p4[2], p4[3])
-        return probe_curve(test, params, None, n_steps, checked=False)
-
-    return jax.jit(run)
+    """Jitted `unchecked_curve` of one test and horizon."""
+    return jax.jit(lambda p4: unchecked_curve(test, p4, n_steps))

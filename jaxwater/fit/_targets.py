@@ -8,7 +8,11 @@ one, the line.
 from __future__ import annotations
 
 import csv
+import dataclasses
+import errno
+import io
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -17,11 +21,21 @@ from typing import Any
 
 import numpy as np
 
+from .._checks import MAX_STEPS, check_memory
+from .._io import read_text
+from .._mesh import grid_shape
 from .._water import largest_stable_dt
 from ._curve_metrics import METRICS
-from ._settling import KINDS, SHAPES, TEST_PUSHES, SettlingTest
+from ._settling import SettlingTest
 
-__all__ = ["PARAMS", "Target", "load_curve", "load_target", "target_from_dict"]
+__all__ = [
+    "PARAMS",
+    "Target",
+    "load_curve",
+    "load_target",
+    "settling_test_from_table",
+    "target_from_dict",
+]
 
 # The water parameters a target may free or fix, and their defaults (the paper's project).
 PARAMS = ("spring", "damping", "force_offset", "dt")
@@ -35,23 +49,11 @@ TOLERANCES = {
     "period": ("rel", 0.01),
 }
 _SECTIONS = {
-    "test": {
-        "kind",
-        "mass",
-        "duration",
-        "push",
-        "speed",
-        "pool",
-        "spacing",
-        "shape",
-        "radius",
-        "half_length",
-        "height",
-    },
+    "test": {f.name for f in dataclasses.fields(SettlingTest)},
     "target": set(METRICS) | {"curve", "curve_tolerance"},
     "free": set(PARAMS),
     "fixed": set(PARAMS),
-    "start": set(PARAMS),
+    "start": set(PARAMS) | {"atlas"},
 }
 _TOP = {"name", "description"}
 # The settled tail (the last 5 % of samples) and some margin must come after the settling time.
@@ -75,6 +77,8 @@ class Target:
         free: {param: (lo, hi)} parameters the fit may move, within these bounds.
         fixed: {param: value} for the others.
         start: {param: value} optional start for free parameters.
+        start_atlas: a look atlas (``.nc`` from `jaxwater.fit.sweep`) whose nearest point
+            (by the wanted metrics) starts the fit, or None ([start] atlas = "file.nc").
         curve_tolerance: RMS curve residual (fraction of the curve's peak) that counts as met.
         path: the TOML file (None when built from a dict).
         raw: the parsed TOML, stored in the result for reference.
@@ -93,6 +97,7 @@ class Target:
     raw: dict[str, Any] = field(default_factory=dict)
     description: str = ""
     sides: dict[str, str] = field(default_factory=dict)
+    start_atlas: Path | None = None
 
     @property
     def warnings(self) -> tuple[str, ...]:
@@ -179,20 +184,102 @@ def _number(v, where: str) -> float:
     return v
 
 
+def check_start(free: dict[str, tuple[float, float]], name: str, value: float, where: str) -> float:
+    """A start value of free parameter ``name``, refused outside its [free] bound.
+
+    One rule for a TOML ``[start]`` and a start given to `fit_batch` (``--start``)."""
+    if name not in free:
+        raise ValueError(f"{where}: only free parameters can have a start ({', '.join(free)})")
+    lo, hi = free[name]
+    x = float(value)
+    if not (math.isfinite(x) and lo <= x <= hi):
+        raise ValueError(
+            f"{where}: start {x:g} is outside the bound [{lo:g}, {hi:g}] of [free] {name}"
+        )
+    return x
+
+
+def _unstable_key(raw: dict, box_hi: dict[str, float]) -> str:
+    """The key to blame for an unstable box: the first of dt, spring, damping written in the
+    file whose default (or lower bound) would make the box stable; else dt."""
+    stable_with = {}
+    for k in ("dt", "spring", "damping"):
+        mine = raw.get("free", {}).get(k, raw.get("fixed", {}).get(k))
+        if mine is None:
+            continue
+        trial = dict(box_hi)
+        lo = mine[0] if isinstance(mine, list) and mine else mine
+        trial[k] = min(DEFAULTS[k], float(lo)) if isinstance(lo, int | float) else DEFAULTS[k]
+        s, c, h = trial["spring"], trial["damping"], trial["dt"]
+        stable_with[k] = c * h < 1.0 and h * math.sqrt(s) < 2.0
+    for k, ok in stable_with.items():
+        if ok:
+            return k
+    return next(iter(stable_with), "dt")
+
+
+def resolve_curve(name: str, base: Path, curve_dirs=(), where: str = "curve") -> Path:
+    """The curve file ``name`` of a target in folder ``base``: relative to ``base`` (or to
+    one of ``curve_dirs``, folders the user named), and after following links inside one of
+    them. A target file is something people share: a curve outside those folders is refused
+    (and never read), so a look cannot make jaxwater read ``../../etc/passwd``."""
+    roots = [Path(base)] + [Path(d) for d in curve_dirs]
+    tried = []
+    for root in roots:
+        cand = root / name
+        tried.append(cand)
+        if os.path.islink(cand) or cand.exists():
+            break
+    else:
+        raise FileNotFoundError(
+            f"{where}: curve file {name} does not exist in {' or '.join(map(str, roots))}"
+        )
+    try:
+        real = cand.resolve(strict=True)
+    except (RuntimeError, OSError):  # a symlink loop (RuntimeError on Python 3.11) or dangling
+        if os.path.islink(cand) and not os.path.exists(cand):
+            kind = "a symlink loop" if _is_loop(cand) else "a link to nothing"
+            raise ValueError(f"{where}: curve file {cand} is {kind}") from None
+        raise
+    inside = [r for r in roots if real.is_relative_to(r.resolve())]
+    if not inside:
+        raise ValueError(
+            f"{where}: curve file {name} lies outside the target's folder {roots[0]}"
+            + (f" and --data {', '.join(map(str, roots[1:]))}" if len(roots) > 1 else "")
+            + "; put it there, or name its folder with --data DIR"
+        )
+    if real.is_dir():
+        raise IsADirectoryError(f"{where}: curve file {cand} is a folder, not a CSV file")
+    return real
+
+
+def _is_loop(p: Path) -> bool:
+    try:
+        os.stat(p)
+    except OSError as e:
+        return e.errno == errno.ELOOP
+    return False
+
+
 def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a curve CSV with a header naming columns ``t`` (seconds) and ``depth`` (world units).
 
-    Extra columns are ignored. Errors name the file and the line: missing columns, a value
-    that is not a number, NaN or infinity, times that do not strictly increase.
+    Extra columns are ignored. Errors name the file and the line (never the file's
+    contents): missing columns, a value that is not a number, NaN or infinity, times that do
+    not strictly increase, a file that is not UTF-8.
 
     Returns:
         (t, depth) float64 arrays of one length >= 3.
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"curve file {path} is a folder, not a CSV file")
+    if os.path.islink(path) and not path.exists():
+        kind = "a symlink loop" if _is_loop(path) else "a link to nothing"
+        raise ValueError(f"curve file {path} is {kind}")
     if not path.is_file():
         raise FileNotFoundError(f"curve file {path} does not exist")
-    with path.open(newline="") as f:
-        rows = list(csv.reader(f))
+    rows = list(csv.reader(io.StringIO(read_text(path, "curve file"), newline="")))
     rows = [(i, r) for i, r in enumerate(rows, start=1) if r and not r[0].lstrip().startswith("#")]
     if not rows:
         raise ValueError(f"{path}: the curve file is empty (need a header 't,depth')")
@@ -202,7 +289,7 @@ def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if missing:
         raise ValueError(
             f"{path}, line {hline}: missing column(s) {', '.join(missing)} in the header "
-            f"{header!r} (need columns t, depth)"
+            f"(need columns t, depth)"
         )
     it, idep = names.index("t"), names.index("depth")
     t, y = [], []
@@ -213,13 +300,9 @@ def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             try:
                 v = float(r[i])
             except ValueError:
-                raise ValueError(
-                    f"{path}, line {line}: column {col} is not a number: {r[i]!r}"
-                ) from None
+                raise ValueError(f"{path}, line {line}: column {col} is not a number") from None
             if not math.isfinite(v):
-                raise ValueError(
-                    f"{path}, line {line}: column {col} is {r[i].strip()} (not finite)"
-                )
+                raise ValueError(f"{path}, line {line}: column {col} is {v} (not finite)")
             out.append(v)
         if len(t) >= 2 and t[-1] <= t[-2]:
             raise ValueError(
@@ -230,7 +313,54 @@ def load_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(t), np.asarray(y)
 
 
-def load_target(path: str | Path) -> Target:
+def settling_test_from_table(ts: dict, path: Path | None = None, text: str = "") -> SettlingTest:
+    """The `SettlingTest` of a TOML file's [test] table (a target's or a sweep's): the types
+    here, the values checked by `SettlingTest` and the grid by `grid_shape`; errors name the
+    file, the key and the line."""
+    if not isinstance(ts, dict):
+        raise ValueError(f"{_where(path, None, 'test', text)}: must be a table [test]")
+    for kk in ts:
+        if kk not in _SECTIONS["test"]:
+            raise ValueError(
+                f"{_where(path, 'test', kk, text)}: unknown key; allowed in [test]: "
+                f"{', '.join(sorted(_SECTIONS['test']))}"
+            )
+    ts = dict(ts)
+    for k in ("kind", "mass", "duration"):
+        if k not in ts:
+            raise ValueError(f"{_where(path, 'test', None, text)}: missing key {k}")
+    for k, v in ts.items():
+        w = _where(path, "test", k, text)
+        if k == "pool":
+            if not isinstance(v, list | tuple) or len(v) != 2:
+                raise ValueError(f"{w}: must be [size_x, size_z] in world units; got {v!r}")
+            ts[k] = tuple(_number(x, w) for x in v)
+        elif k not in ("kind", "push", "shape"):
+            ts[k] = _number(v, w)
+    pool_only = [k for k in ("shape", "radius", "half_length", "height") if k in ts]
+    if pool_only and ts["kind"] != "pool":
+        raise ValueError(
+            f'{_where(path, "test", pool_only[0], text)}: only a pool test (kind = "pool") '
+            "has a body shape, radius, half_length or height"
+        )
+    try:
+        test = SettlingTest(**ts)
+    except ValueError as e:
+        key = next((k for k in ts if str(e).startswith(f"test {k} ")), None)
+        msg = str(e)[len(f"test {key} ") :] if key else str(e)
+        raise ValueError(f"{_where(path, 'test', key, text)}: {msg}") from None
+    grid_key = "spacing" if "spacing" in ts else ("pool" if "pool" in ts else None)
+    try:
+        grid_shape(test.pool, test.spacing)
+    except ValueError as e:
+        raise ValueError(
+            f"{_where(path, 'test', grid_key, text)}: the grid {tuple(test.pool)} at spacing "
+            f"{test.spacing:g} is not valid: {e}"
+        ) from None
+    return test
+
+
+def load_target(path: str | Path, curve_dirs=()) -> Target:
     """Read and check a target TOML file (format: ``fitting/README.md``).
 
     Raises:
@@ -241,19 +371,21 @@ def load_target(path: str | Path) -> Target:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"target file {path} does not exist")
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path, "target file")
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"{path}: not valid TOML: {e}") from None
-    return target_from_dict(raw, path=path, text=text)
+    return target_from_dict(raw, path=path, text=text, curve_dirs=curve_dirs)
 
 
-def target_from_dict(raw: dict, path: Path | None = None, text: str = ""):
+def target_from_dict(raw: dict, path: Path | None = None, text: str = "", curve_dirs=()):
     """Check a target given as a dict with the TOML file's structure (see `load_target`).
 
     A ``[target]`` that names ``frames`` gives a `FrameTarget` (a look given as a clip or a
-    picture, ``jaxwater.fit._frames``); any other gives a `Target`."""
+    picture, ``jaxwater.fit._frames``); any other gives a `Target`. A curve file is looked
+    up inside the target's folder (or the working folder without a path) and ``curve_dirs``
+    only (`resolve_curve`)."""
     base = path.parent if path is not None else Path.cwd()
     if isinstance(raw.get("target"), dict) and "frames" in raw["target"]:
         from ._frames import frame_target_from_dict
@@ -279,51 +411,11 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = ""):
             raise ValueError(f"{_where(path, None, None, text)}: missing table [{sec}]")
 
     # [test]
-    ts = raw["test"]
-    if "kind" not in ts:
-        raise ValueError(
-            f"{_where(path, 'test', None, text)}: missing key kind ({'|'.join(KINDS)})"
-        )
-    kw: dict[str, Any] = {}
-    for k, v in ts.items():
-        w = _where(path, "test", k, text)
-        if k in ("kind", "push", "shape"):
-            allowed = {"kind": KINDS, "push": TEST_PUSHES, "shape": SHAPES}[k]
-            if v not in allowed:
-                raise ValueError(f"{w}: must be one of {', '.join(allowed)}; got {v!r}")
-            kw[k] = v
-        elif k == "pool":
-            if not isinstance(v, list | tuple) or len(v) != 2:
-                raise ValueError(f"{w}: must be [size_x, size_z] in world units; got {v!r}")
-            sx, sz = (_number(x, w) for x in v)
-            if sx <= 0 or sz <= 0:
-                raise ValueError(f"{w}: sizes must be > 0; got {v!r}")
-            kw[k] = (sx, sz)
-        else:
-            x = _number(v, w)
-            if x < 0 or (x == 0 and k != "height"):
-                raise ValueError(f"{w}: must be > 0; got {v!r}")
-            kw[k] = x
-    pool_only = [k for k in ("shape", "radius", "half_length", "height") if k in kw]
-    if pool_only and kw.get("kind") != "pool":
-        raise ValueError(
-            f'{_where(path, "test", pool_only[0], text)}: only a pool test (kind = "pool") '
-            "has a body shape, radius, half_length or height"
-        )
-    if kw.get("kind") == "pool":
-        for k in ("pool", "spacing"):
-            if k in kw:
-                raise ValueError(
-                    f"{_where(path, 'test', k, text)}: a pool test runs on the paper's pool "
-                    "(15 x 20 at spacing 0.5); remove this key"
-                )
-    for k in ("mass", "duration"):
-        if k not in kw:
-            raise ValueError(f"{_where(path, 'test', None, text)}: missing key {k}")
-    try:
-        test = SettlingTest(**kw)
-    except ValueError as e:
-        raise ValueError(f"{_where(path, 'test', None, text)}: {e}") from None
+    test = settling_test_from_table(raw["test"], path, text)
+    grid_key = (
+        "spacing" if "spacing" in raw["test"] else ("pool" if "pool" in raw["test"] else None)
+    )
+    nx, nz = grid_shape(test.pool, test.spacing)  # checked by settling_test_from_table
 
     # [free], [fixed], [start]
     free: dict[str, tuple[float, float]] = {}
@@ -348,30 +440,53 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = ""):
     for k in free:
         fixed.pop(k, None)
     start: dict[str, float] = {}
+    start_atlas = None
     for k, v in raw.get("start", {}).items():
         w = _where(path, "start", k, text)
+        if k == "atlas":
+            if not isinstance(v, str) or not v.endswith(".nc"):
+                raise ValueError(f"{w}: must be the path of an atlas .nc file; got {v!r}")
+            start_atlas = base / v
+            if not start_atlas.is_file():
+                raise FileNotFoundError(f"{w}: atlas file {start_atlas} does not exist")
+            continue
         if k not in free:
             raise ValueError(f"{w}: only free parameters can have a start ({', '.join(free)})")
-        x = _number(v, w)
-        lo, hi = free[k]
-        if not lo <= x <= hi:
-            raise ValueError(f"{w}: start {x} is outside the bound [{lo}, {hi}]")
-        start[k] = x
+        start[k] = check_start(free, k, _number(v, w), w)
 
     # The whole box must be stable (outside it the rollout diverges and the fit cannot recover).
     box_hi = {k: free.get(k, (fixed.get(k), fixed.get(k)))[1] for k in ("spring", "damping", "dt")}
     s, c, h = box_hi["spring"], box_hi["damping"], box_hi["dt"]
     if c * h >= 1.0 or h * math.sqrt(s) >= 2.0:
-        keys = [k for k in ("spring", "damping", "dt") if k in free] or ["dt"]
-        sec = "free" if keys[0] in free else "fixed"
+        key = _unstable_key(raw, box_hi)
+        sec = "free" if key in free else "fixed"
         raise ValueError(
-            f"{_where(path, sec, keys[0], text)}: the box reaches an unstable update "
+            f"{_where(path, sec, key, text)}: the box reaches an unstable update "
             f"(spring {s:g}, damping {c:g}, dt {h:g} needs damping*dt < 1 and dt*sqrt(spring) < 2;"
             f" the largest stable dt there is {largest_stable_dt(s, c):.4g} s)"
         )
     for k, v in fixed.items():
         if (k in ("spring", "dt") and v <= 0) or (k == "damping" and v < 0):
             raise ValueError(f"{_where(path, 'fixed', k, text)}: must be > 0; got {v}")
+
+    # The fit keeps the trajectory of every step for its derivative: refuse up front what
+    # cannot fit in memory (a duration of 1e7 s, a spacing of 0.003 on the paper's pool).
+    dt_lo = free["dt"][0] if "dt" in free else fixed["dt"]
+    n_steps = test.n_steps(dt_lo)
+    where = _where(path, "test", "duration" if grid_key is None else grid_key, text)
+    if n_steps > MAX_STEPS:
+        raise ValueError(
+            f"{where}: duration {test.duration:g} s at dt {dt_lo:g} s is {n_steps:.3g} steps; "
+            f"at most {MAX_STEPS:.0e}"
+        )
+    try:
+        check_memory(
+            float(n_steps) * nx * nz * 6 * 4,
+            f"a fit of {n_steps} steps on {nx} x {nz} vertices",
+            "make [test] duration shorter or spacing larger",
+        )
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
 
     # [target]
     tg = raw["target"]
@@ -388,7 +503,7 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = ""):
             raise ValueError(f"{w}: give either a curve or metrics, not both")
         if not isinstance(tg["curve"], str):
             raise ValueError(f"{w}: must be a CSV path relative to the target file")
-        curve = load_curve(base / tg["curve"])
+        curve = load_curve(resolve_curve(tg["curve"], base, curve_dirs, w))
         if curve[0][-1] > test.duration + 1e-9:
             raise ValueError(
                 f"{w}: the curve lasts {curve[0][-1]:g} s, longer than [test] duration "
@@ -444,4 +559,5 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = ""):
         raw=raw,
         description=str(raw.get("description", "")),
         sides=sides,
+        start_atlas=start_atlas,
     )

@@ -12,12 +12,13 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from .._checks import MAX_CLICK_FORCE
 from ..render._camera import CAMERAS
 from ._core import (
     DAMPING_RANGE,
     SPRING_RANGE,
-    Controls,
     FixedStepClock,
+    HeldKeys,
     KeyScript,
     parse_keys,
     ray_plane,
@@ -27,8 +28,8 @@ from ._game import PlayConfig
 
 __all__ = [
     "PRESETS",
-    "Controls",
     "FixedStepClock",
+    "HeldKeys",
     "KeyScript",
     "PlayConfig",
     "main",
@@ -128,7 +129,7 @@ def validate(args) -> tuple[PlayConfig, dict]:
     spring = _number("--spring", args.spring, *SPRING_RANGE, "1/s^2")
     damping = _number("--damping", args.damping, *DAMPING_RANGE, "1/s")
     width, height = parse_size(args.size)
-    click = _number("--click-force", args.click_force, 0.0, 1000.0, "newtons")
+    click = _number("--click-force", args.click_force, 0.0, MAX_CLICK_FORCE, "newtons")
     script = parse_keys(args.keys) if args.keys else None
     scale = args.render_scale
     if scale != "auto":
@@ -154,6 +155,13 @@ def validate(args) -> tuple[PlayConfig, dict]:
             "--quit-after", args.quit_after, 0.0, 86400.0, "seconds", lo_open=True
         )
     opts["headless"] = headless
+    from .._io import check_out_dir, check_out_file
+
+    if headless:
+        check_out_dir(args.out, "--out")
+    check_out_dir(args.shots, "--shots")
+    if args.state_file:
+        check_out_file(args.state_file, "--state-file")
     config = PlayConfig(
         preset=args.preset,
         spring=spring,
@@ -196,11 +204,12 @@ def main(args) -> int:
 
     from jaxwater.render import OpenGLUnavailableError
 
-    from ._app import NoDisplayError, enable_compile_cache
+    from ..fit._cache import enable_compilation_cache
+    from ._app import NoDisplayError
 
     config, opts = validate(args)
     if opts["headless"]:
-        enable_compile_cache()  # the window enables it itself, after checking the display
+        enable_compilation_cache()  # the window enables it itself, after checking the display
     opts["vsync"] = not args.no_vsync
     try:
         d = run(config, **opts)
