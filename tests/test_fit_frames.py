@@ -9,9 +9,9 @@ the rendered clips are shared by module fixtures.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
-import types
 from pathlib import Path
 
 import numpy as np
@@ -62,10 +62,9 @@ def cli_look(folder):
     toml = _frames.save_look(
         folder, 10.0, 1.5, name="soft", seconds=SECONDS, fps=FPS, camera=CAM, size=SIZE
     )
-    args = types.SimpleNamespace(
-        targets=[str(toml)], out=None, plot=None, start=[], no_cache=True, quiet=True
-    )
-    rc = _cli.main(args)
+    parser = argparse.ArgumentParser()
+    _cli.register(parser)  # the `jaxwater fit` command's own arguments
+    rc = _cli.main(parser.parse_args([str(toml), "--quiet", "--no-cache"]))
     return toml, rc
 
 
