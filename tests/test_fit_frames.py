@@ -1,7 +1,7 @@
 """Fitting a look given as frames: clips rendered from hidden parameters come back.
 
 The clips are made the way a user makes them (`jaxwater.fit._frames.save_look` /
-`render_look`: `jaxwater.scene.simulate` and the real renderer), the fit rolls its
+`render_look`: `jaxwater.scene.advance` and the real renderer), the fit rolls its
 candidates out through `jaxwater.scene.step` and renders them again; it never sees the
 parameters. Small frames (160 x 90) and short clips (2 s at 5 fps) keep this file fast;
 the rendered clips are shared by module fixtures.
@@ -58,9 +58,18 @@ def folder(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def cli_look(folder):
-    """A look saved as a TOML + MP4 (spring 10, damping 1.5) and fitted by `jaxwater fit`."""
+    """A look saved as a TOML + exact frames (a folder of PNGs) of spring 10, damping 1.5,
+    fitted by `jaxwater fit`."""
     toml = _frames.save_look(
-        folder, 10.0, 1.5, name="soft", seconds=SECONDS, fps=FPS, camera=CAM, size=SIZE
+        folder,
+        10.0,
+        1.5,
+        name="soft",
+        seconds=SECONDS,
+        fps=FPS,
+        camera=CAM,
+        size=SIZE,
+        clip="png",
     )
     parser = argparse.ArgumentParser()
     _cli.register(parser)  # the `jaxwater fit` command's own arguments
@@ -73,9 +82,9 @@ def test_cli_fit_of_a_saved_look_writes_result_montage_and_ssim_plot(cli_look):
     assert rc == 0
     res = json.loads(toml.with_suffix(".json").read_text())
     assert res["kind"] == "frames" and res["success"]
-    # MP4 at the writer's default quality: within 10 %
-    assert _close(res["params"]["spring"], 10.0, 0.10), res["params"]
-    assert _close(res["params"]["damping"], 1.5, 0.10), res["params"]
+    assert _close(res["params"]["spring"], 10.0, 0.05), res["params"]
+    assert _close(res["params"]["damping"], 1.5, 0.05), res["params"]
+    assert res["mean_ssim"] > 0.99
     assert res["identified"] == {"spring": True, "damping": True}
     lo, hi = res["ranges"]["spring"]
     assert lo <= res["params"]["spring"] <= hi
@@ -89,32 +98,11 @@ def test_cli_fit_of_a_saved_look_writes_result_montage_and_ssim_plot(cli_look):
 
 
 @pytest.fixture(scope="module")
-def stiff_clip(folder):
-    """Exact frames (a folder of PNGs) of spring 50, damping 10."""
-    frames = _frames.render_look(50.0, 10.0, seconds=SECONDS, fps=FPS, camera=CAM, size=SIZE)
-    d = folder / "stiff"
-    d.mkdir()
-    for i, f in enumerate(frames):
-        save_png(d / f"{i:03d}.png", f)
-    return d, frames
-
-
-def test_exact_clip_recovers_spring_and_damping_within_5_percent(stiff_clip):
-    d, _ = stiff_clip
-    tg = _target(d, fps=FPS, max_late=0)
-    r = _look.fit_frames(tg, progress=False)
-    assert r.success and r.late == 0
-    assert _close(r.params["spring"], 50.0, 0.05), r.params
-    assert _close(r.params["damping"], 10.0, 0.05), r.params
-    assert r.mean_ssim > 0.99
-
-
-@pytest.fixture(scope="module")
 def damaged(folder):
-    """Spring 25, damping 4: MP4 (imageio-ffmpeg's default quality 5) of frames 10 % darker
+    """Spring 50, damping 10: MP4 (imageio-ffmpeg's default quality 5) of frames 10 % darker
     with noise (sigma 4 of 255), starting LATE frames late."""
     frames = _frames.render_look(
-        25.0, 4.0, seconds=SECONDS + LATE / FPS, fps=FPS, camera=CAM, size=SIZE
+        50.0, 10.0, seconds=SECONDS + LATE / FPS, fps=FPS, camera=CAM, size=SIZE
     )
     rng = np.random.default_rng(0)
     bad = frames[LATE:].astype(float) * 0.9 + rng.normal(0.0, 4.0, frames[LATE:].shape)
@@ -126,8 +114,8 @@ def damaged(folder):
 def test_mp4_noise_darker_and_late_clip_recovers_within_10_percent(damaged):
     _, r = damaged
     assert r.late == LATE
-    assert _close(r.params["spring"], 25.0, 0.10), r.params
-    assert _close(r.params["damping"], 4.0, 0.10), r.params
+    assert _close(r.params["spring"], 50.0, 0.10), r.params
+    assert _close(r.params["damping"], 10.0, 0.10), r.params
     assert r.identified == {"spring": True, "damping": True}
 
 
@@ -194,8 +182,8 @@ def test_a_camera_that_sees_no_water(picture):
         _target(picture, raw)
 
 
-def test_bad_timing_keys_name_the_key(stiff_clip, picture):
-    d, _ = stiff_clip
+def test_bad_timing_keys_name_the_key(cli_look, picture):
+    d = cli_look[0].with_name("soft")  # the saved look's folder of PNGs
     with pytest.raises(ValueError, match=r"\[target\] fps.*50 divided by a whole number"):
         _target(d, fps=7)
     with pytest.raises(ValueError, match=r"\[target\].*a clip needs fps"):

@@ -669,8 +669,9 @@ def save_look(
     free=(("spring", (5.0, 100.0)), ("damping", (0.5, 30.0))),
     clip: str = "mp4",
 ) -> Path:
-    """Render the pool look with these parameters into ``folder``: the clip (``name.mp4``,
-    ``name.gif``, or for a ``picture`` ``name.png``) and the look TOML ``name.toml`` that
+    """Render the pool look with these parameters into ``folder``: the clip (``clip`` "mp4":
+    ``name.mp4``, "gif": ``name.gif``, "png": a folder ``name/`` of PNGs; for a ``picture``
+    ``name.png``) and the look TOML ``name.toml`` that
     names it, which ``jaxwater fit`` fits back (the parameters are not written in it).
 
     Returns:
@@ -694,6 +695,10 @@ def save_look(
     )
     if picture:
         file = save_png(folder / f"{name}.png", frames[0])
+    elif clip == "png":
+        for i, f in enumerate(frames):
+            save_png(folder / name / f"{i:04d}.png", f)
+        file = folder / name
     elif clip == "gif":
         file = save_gif(folder / f"{name}.gif", list(frames), fps=fps)
     else:

@@ -27,10 +27,14 @@ The method (derivative-free, over real moderngl renders of the real scene):
    box's bound.
 
 What was measured (``tests/test_fit_frames.py``, ``benchmarks/bench_fit_frames.py``, and the
-figures in ``fitting/README.md``): hidden (spring, damping) pairs spanning 8-60 and 1-12
-come back within 5 % from exact clips, within 10 % after MP4 compression plus noise and a
-10 % brightness change, with the late start found; a picture of a resting dent gives spring
-within 5 % and damping unidentified. A gradient route through a differentiable look model
+figures in ``fitting/README.md``; 160 x 90 frames, 2 s at 5 fps): spring 10, damping 1.5 from
+exact frames within 5 %; spring 50, damping 10 from an MP4 (quality 5) of frames 10 % darker
+with noise, 3 frames late, within 10 % with the late start found; a picture of the resting
+dent of spring 30 gives spring within 5 % and damping unidentified. While developing, the
+same damage on spring 10, damping 1.5 and on spring 25, damping 4 (10 fps) came back within
+4 %; a 1.3 s clip of spring 10, damping 1.5 (half a bounce) once came back as 7.7, 2.1
+from a coarser first grid. The benchmark's 2 s clip at 320 x 180 came back within 0.3 %.
+A gradient route through a differentiable look model
 was not built: the search costs one batched rollout and a few thousand small renders, and
 it needs no second model of the shader that would have to be kept equal to the real one.
 """
