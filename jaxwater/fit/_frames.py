@@ -600,7 +600,7 @@ def render_look(
     move=(),
 ) -> np.ndarray:
     """Frames (F, H, W, 3) uint8 of the pool look: a body of ``mass`` dropped at the pool's
-    centre (`jaxwater.scene.simulate` of a ``kind = "pool"`` test's scene), the player moved
+    centre (`jaxwater.scene.advance` of a ``kind = "pool"`` test's scene), the player moved
     along ``move`` (((dx, dz), seconds) segments), drawn by `jaxwater.render.Renderer`.
 
     A clip has frames at start, start + 1 / fps, ... covering ``seconds``; a ``picture`` is
@@ -634,9 +634,12 @@ def render_look(
     with Renderer(*size) as r:
         at = 0
         for s in steps:
-            if s > at:
-                st, _ = S.simulate(sc, S.Controls(moves[at:s]), state=st, record=None)
-                at = s
+            while at < s:  # `scene.advance`: one compilation serves every run length
+                n = 1
+                while at + n < s and n < 64 and np.array_equal(moves[at + n], moves[at]):
+                    n += 1
+                st = S.advance(sc, st, moves[at], n_steps=n)
+                at += n
             out.append(r.render(figures.frame(sc, st), camera).copy())
     return np.stack(out)
 
@@ -666,8 +669,9 @@ def save_look(
     free=(("spring", (5.0, 100.0)), ("damping", (0.5, 30.0))),
     clip: str = "mp4",
 ) -> Path:
-    """Render the pool look with these parameters into ``folder``: the clip (``name.mp4``,
-    ``name.gif``, or for a ``picture`` ``name.png``) and the look TOML ``name.toml`` that
+    """Render the pool look with these parameters into ``folder``: the clip (``clip`` "mp4":
+    ``name.mp4``, "gif": ``name.gif``, "png": a folder ``name/`` of PNGs; for a ``picture``
+    ``name.png``) and the look TOML ``name.toml`` that
     names it, which ``jaxwater fit`` fits back (the parameters are not written in it).
 
     Returns:
@@ -691,6 +695,10 @@ def save_look(
     )
     if picture:
         file = save_png(folder / f"{name}.png", frames[0])
+    elif clip == "png":
+        for i, f in enumerate(frames):
+            save_png(folder / name / f"{i:04d}.png", f)
+        file = folder / name
     elif clip == "gif":
         file = save_gif(folder / f"{name}.gif", list(frames), fps=fps)
     else:
