@@ -16,19 +16,13 @@ import math
 import numpy as np
 
 from ._bodies import check_bodies, extents
+from ._style import three_numbers
 
 __all__ = ["CAMERAS", "FOLLOW_CAMERAS", "Camera", "CloseUp"]
 
 CAMERAS = ("three_quarter", "top")  # fitted to the pool alone
 FOLLOW_CAMERAS = ("close_up",)  # fitted to a body of the frame: `CloseUp`
 _NAMES = CAMERAS + FOLLOW_CAMERAS
-
-
-def _vec3(name: str, v) -> tuple[float, float, float]:
-    a = np.asarray(v, dtype=float)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"Camera.{name} must be 3 finite numbers (world units); got {v!r}")
-    return tuple(float(x) for x in a)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,9 +46,11 @@ class Camera:
     far: float = 200.0
 
     def __post_init__(self):
-        object.__setattr__(self, "eye", _vec3("eye", self.eye))
-        object.__setattr__(self, "target", _vec3("target", self.target))
-        object.__setattr__(self, "up", _vec3("up", self.up))
+        object.__setattr__(self, "eye", three_numbers("Camera.eye", self.eye, " (world units)"))
+        object.__setattr__(
+            self, "target", three_numbers("Camera.target", self.target, " (world units)")
+        )
+        object.__setattr__(self, "up", three_numbers("Camera.up", self.up, " (world units)"))
         f = np.subtract(self.target, self.eye)
         if np.linalg.norm(f) < 1e-9:
             raise ValueError("Camera.eye and Camera.target must differ")

@@ -14,10 +14,12 @@ AMBIENT_SKY = (0.36, 0.4, 0.46)
 AMBIENT_GROUND = (0.22, 0.2, 0.19)
 
 
-def _color(name, v):
+def three_numbers(what: str, v, unit: str = "") -> tuple[float, float, float]:
+    """``v`` as 3 floats; a ValueError naming ``what`` (``Style.deep``) when it is not 3 finite
+    numbers. For colours here and the camera's points."""
     a = np.asarray(v, dtype=float)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"Style.{name} must be 3 finite numbers; got {v!r}")
+        raise ValueError(f"{what} must be 3 finite numbers{unit}; got {v!r}")
     return tuple(float(x) for x in a)
 
 
@@ -76,7 +78,7 @@ class Style:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if isinstance(v, tuple) and f.name.endswith(("color", "background")):
-                object.__setattr__(self, f.name, _color(f.name, v))
+                object.__setattr__(self, f.name, three_numbers(f"Style.{f.name}", v))
             elif isinstance(v, tuple):
                 a = np.asarray(v, float)
                 if not np.all(np.isfinite(a)):

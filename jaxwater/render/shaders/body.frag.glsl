@@ -8,11 +8,7 @@ in float v_eye_depth;
 uniform vec3 eye;
 uniform vec3 view_forward;
 uniform int ortho;
-// the opaque pass's three targets: the frame, the copy the water refracts, and the eye depth
-// the water's thickness is measured against (so no copy is made between the two passes)
-layout(location = 0) out vec4 frag;
-layout(location = 1) out vec4 frag_copy;
-layout(location = 2) out float frag_eye;
+#include "opaque_targets.glsl"
 void main() {
     vec3 n = normalize(v_normal);
     vec3 v = ortho == 1 ? -view_forward : normalize(eye - v_world);

@@ -3,11 +3,7 @@
 in vec3 v_world;
 in float v_eye_depth;
 in vec3 v_color;
-// the opaque pass's three targets: the frame, the copy the water refracts, and the eye depth
-// the water's thickness is measured against (so no copy is made between the two passes)
-layout(location = 0) out vec4 frag;
-layout(location = 1) out vec4 frag_copy;
-layout(location = 2) out float frag_eye;
+#include "opaque_targets.glsl"
 void main() {
     vec2 cell = abs(fract(v_world.xz) - 0.5);
     float grout = step(0.47, max(cell.x, cell.y));
