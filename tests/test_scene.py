@@ -40,3 +40,20 @@ def test_scene_water_equals_rollout_for_a_click(x64):
     # fixed points of the rollout differ from that by a few percent of the dent.
     err = np.linalg.norm(got - want) / np.linalg.norm(want)
     assert err < 0.05, err
+
+
+def test_advance_checks_params_in_python_and_its_program_has_no_callback():
+    """`advance` checks the parameters before the compiled call, so its program carries no
+    error callback (which would keep it out of JAX's persistent compilation cache)."""
+    import equinox as eqx
+    import pytest
+
+    scene = S.paper_pool(20.0, 5.0)
+    st = scene.initial_state()
+    f = np.float32
+    ctrl = (np.zeros(2, f), np.zeros(3, f), np.asarray(0.0, f), np.asarray(1, np.int32))
+    assert "callback" not in S._advance.lower(scene, st, *ctrl).as_text()
+    # The checks still fire, in Python: an unstable spring set behind the constructor's back.
+    bad = eqx.tree_at(lambda s: s.params.spring, scene, np.float32(1e5))
+    with pytest.raises(ValueError, match="dt \\* sqrt\\(spring\\) must be < 2"):
+        S.advance(bad, st, (0.0, 0.0), 1)
