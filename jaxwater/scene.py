@@ -770,8 +770,15 @@ def simulate(
     state = scene.initial_state() if state is None else state
     _check_state(scene, state)
     leaves = jax.tree_util.tree_leaves((scene, controls, state))
-    if all(_is_concrete(a) for a in leaves):
-        # concrete: in chunks that Ctrl-C can stop, each checked finite (the guard)
+    if all(_is_concrete(a) for a in leaves) and all(
+        np.ndim(getattr(scene.params, k)) == 0 for k in _PARAM_NAMES
+    ):
+        # concrete: the parameters checked here, in Python, so that the compiled run carries
+        # no error callback and JAX's persistent compilation cache keeps it between processes;
+        # in chunks that Ctrl-C can stop, each checked finite (the guard)
+        _check_params_concrete(
+            *(getattr(scene.params, k) for k in _PARAM_NAMES), spacing=scene.mesh.spacing
+        )
         return _guarded_simulate(scene, controls, state, n_steps, every, record)
     if record is None and n_steps > 0:  # nothing to keep between steps: one chunk of all
         every = n_steps
@@ -790,7 +797,9 @@ def _guarded_simulate(scene, controls, state, n_steps, every, record):
     chunk = max(every, _SCENE_CHUNK // every * every)
     if n_steps <= chunk:
         e = n_steps if record is None and n_steps > 0 else every
-        final, recs, reach, bad = _simulate(scene, controls, state, n_steps, e, record)
+        final, recs, reach, bad = _simulate(
+            scene, controls, state, n_steps, e, record, traced_checks=False
+        )
         _raise_nonfinite(scene, "simulate", int(bad), n_steps, controls.click_forces)
         _check_reach(scene, reach)
         return final, recs
@@ -805,7 +814,9 @@ def _guarded_simulate(scene, controls, state, n_steps, every, record):
             controls,
         )
         nv, base = jnp.asarray(n, jnp.int32), jnp.asarray(done, jnp.int32)
-        state, recs, reach, bad = _simulate(scene, part, state, chunk, e, record, nv, base)
+        state, recs, reach, bad = _simulate(
+            scene, part, state, chunk, e, record, nv, base, traced_checks=False
+        )
         _raise_nonfinite(scene, "simulate", int(bad), n_steps, controls.click_forces)
         _check_reach(scene, reach)
         if record is not None:
@@ -829,10 +840,14 @@ def _guard(bad, i, carry):
 
 
 @eqx.filter_jit
-def _simulate(scene, controls, state, n_steps, every, record, n_valid=None, base=0):
+def _simulate(
+    scene, controls, state, n_steps, every, record, n_valid=None, base=0, traced_checks=True
+):
     # n_valid (traced): steps past it keep the state (the padded tail of the last chunk);
-    # base: the chunk's first step, for the guard's step count.
-    scene = _checked_scene(scene)
+    # base: the chunk's first step, for the guard's step count; traced_checks (static):
+    # False where `simulate` checked the parameters in Python.
+    if traced_checks:
+        scene = _checked_scene(scene)
     rest = _rest_rows(scene.mesh, state.water.displacement.dtype)
     n_out = n_steps // every
     ctrls = (controls.move, controls.click_points, controls.click_forces)

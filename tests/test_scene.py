@@ -57,3 +57,21 @@ def test_advance_checks_params_in_python_and_its_program_has_no_callback():
     bad = eqx.tree_at(lambda s: s.params.spring, scene, np.float32(1e5))
     with pytest.raises(ValueError, match="dt \\* sqrt\\(spring\\) must be < 2"):
         S.advance(bad, st, (0.0, 0.0), 1)
+
+
+def test_concrete_simulate_checks_params_in_python_and_its_program_has_no_callback():
+    """A concrete `simulate` checks the parameters before the compiled call, so its program
+    (what the experiments and the figures run) stays in JAX's persistent compilation cache;
+    a traced one keeps the checks inside."""
+    import equinox as eqx
+    import pytest
+
+    scene = S.paper_pool(20.0, 5.0)
+    st = scene.initial_state()
+    ctrl = S.Controls.idle(4)
+    lowered = S._simulate.lower(scene, ctrl, st, 4, 4, None, traced_checks=False)
+    assert "callback" not in lowered.as_text()
+    assert "callback" in S._simulate.lower(scene, ctrl, st, 4, 4, None).as_text()
+    bad = eqx.tree_at(lambda s: s.params.spring, scene, np.float32(1e5))
+    with pytest.raises(ValueError, match="dt \\* sqrt\\(spring\\) must be < 2"):
+        S.simulate(bad, ctrl, record=None)
