@@ -197,3 +197,31 @@ def test_bad_timing_keys_name_the_key(cli_look, picture):
     )
     with pytest.raises(ValueError, match=r"bad_key.toml: \[target\] speed \(line 7\): unknown key"):
         load_target(toml)
+
+
+def test_a_player_path_is_part_of_the_scene_script(folder):
+    """[test] move: the fit's renders of the true parameters are the saved clip's frames."""
+    move = (((0.0, 1.0), 0.4), ((0.0, 0.0), 0.8))
+    toml = _frames.save_look(
+        folder,
+        20.0,
+        5.0,
+        name="pushed",
+        seconds=1.2,
+        fps=FPS,
+        camera=CAM,
+        size=SIZE,
+        clip="png",
+        move=move,
+    )
+    tg = load_target(toml)
+    assert tg.move == move
+    look = _frames.LookRenderer(tg)
+    frames, _ = look.render(np.array([[20.0, 5.0, 1.0]]))
+    look.close()
+    assert _look.look_distance(tg.frames, frames[0], tg.max_late) == (0.0, 0)
+    still = dataclasses.replace(tg, move=())  # the same clip without the player's path
+    look = _frames.LookRenderer(still)
+    frames, _ = look.render(np.array([[20.0, 5.0, 1.0]]))
+    look.close()
+    assert _look.look_distance(tg.frames, frames[0], tg.max_late)[0] > 1e-3

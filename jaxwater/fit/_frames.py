@@ -668,6 +668,7 @@ def save_look(
     size: tuple[int, int] = (320, 180),
     free=(("spring", (5.0, 100.0)), ("damping", (0.5, 30.0))),
     clip: str = "mp4",
+    move=(),
 ) -> Path:
     """Render the pool look with these parameters into ``folder``: the clip (``clip`` "mp4":
     ``name.mp4``, "gif": ``name.gif``, "png": a folder ``name/`` of PNGs; for a ``picture``
@@ -692,6 +693,7 @@ def save_look(
         picture=picture,
         camera=camera,
         size=size,
+        move=move,
     )
     if picture:
         file = save_png(folder / f"{name}.png", frames[0])
@@ -711,6 +713,10 @@ def save_look(
     else:
         cam = f'"{camera}"'
     timing = f"time = {seconds:g}" if picture else f"fps = {fps:g}"
+    path_line = ""
+    if move:
+        segs = ", ".join(f"[{d[0]:g}, {d[1]:g}, {t:g}]" for d, t in move)
+        path_line = f"move = [{segs}]  # the player's path: [dx, dz, seconds] segments\n"
     free_lines = "\n".join(f"{k} = [{a:g}, {b:g}]" for k, (a, b) in dict(free).items())
     toml = f"""# A look saved from the pool: fit it back with `jaxwater fit {name}.toml`.
 name = "{name}"
@@ -719,7 +725,7 @@ name = "{name}"
 kind = "pool"
 shape = "{shape}"
 mass = {mass:g}
-
+{path_line}
 [target]
 frames = "{file.name}"
 {timing}
