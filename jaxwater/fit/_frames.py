@@ -463,7 +463,9 @@ class LookRenderer:
         self.size = (w // scale, h // scale)
         self.renderer = Renderer(*self.size)
         n_steps = int(target.frame_steps(target.max_late)[-1]) + 1
-        moves = np.zeros((n_steps + 1, 2))
+        # padded to a power of two (at least 512 steps): one compiled rollout serves clips of
+        # every length
+        moves = np.zeros((max(512, 1 << int(n_steps).bit_length()), 2))
         if target.move:
             m = np.asarray(S.Controls.segments(target.move, DT).move)
             moves[: min(len(m), n_steps)] = m[:n_steps]
