@@ -161,8 +161,9 @@ def test_bad_events_are_reported_not_raised(pool):
 def test_constructor_checks():
     with pytest.raises(ValueError, match="steps_per_frame must be an int in"):
         notebook.PoolWidget(steps_per_frame=0)
-    with pytest.raises(ValueError, match="click_force must be finite and >= 0"):
-        notebook.PoolWidget(click_force=-1.0)
+    for bad in (-1.0, float("nan"), 1e10):  # the one click limit (jaxwater._checks)
+        with pytest.raises(ValueError, match=r"click_force must be in \[0, 1000\] newtons"):
+            notebook.PoolWidget(click_force=bad)
 
 
 @pytest.mark.gl
