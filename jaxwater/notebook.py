@@ -207,7 +207,12 @@ class PoolWidget(RemoteFrameBuffer):
         super().__init__(**kwargs)
         self.lock = threading.RLock()
         self._sc = _scene
-        self.scene = _scene.paper_pool(spring, damping) if scene is None else scene
+        if scene is None:
+            # The wave term switched on at trace time with c = 0 (the paper's rule bit for
+            # bit, tests/test_waves_travel.py), so the waves toggle swaps a leaf: no recompile.
+            scene = _scene.paper_pool(spring, damping)
+            scene = scene.replace(params=scene.params.replace(wave_speed=0.0, waves=True))
+        self.scene = scene
         self.state = self.scene.initial_state()
         self._gl = ThreadPoolExecutor(max_workers=1, thread_name_prefix="jaxwater-gl")
         self._size = (int(width), int(height))
@@ -252,6 +257,10 @@ class PoolWidget(RemoteFrameBuffer):
         self.run_toggle = widgets.ToggleButton(value=True, description="running", icon="play")
         self.reset_button = widgets.Button(description="reset")
         self.save_button = widgets.Button(description="save this look", icon="save")
+        self.waves_toggle = widgets.ToggleButton(
+            value=False, description="waves travel (V)", icon="water"
+        )
+        self.waves_toggle.observe(lambda ch: self.set_waves(bool(ch["new"])), names="value")
         self.status = widgets.HTML()
         self.spring_slider.observe(self._on_slider, names="value")
         self.damping_slider.observe(self._on_slider, names="value")
@@ -269,7 +278,9 @@ class PoolWidget(RemoteFrameBuffer):
             [
                 self,
                 row,
-                widgets.HBox([self.run_toggle, self.reset_button, self.save_button]),
+                widgets.HBox(
+                    [self.run_toggle, self.reset_button, self.save_button, self.waves_toggle]
+                ),
                 self.status,
             ]
         )
@@ -328,6 +339,27 @@ class PoolWidget(RemoteFrameBuffer):
                 self._push_sliders()
             self._update_status()
             return True
+
+    @property
+    def waves_on(self) -> bool:
+        """Whether the wave term runs (c > 0): disturbances travel as rings."""
+        return float(self.scene.params.wave_speed) > 0.0
+
+    def set_waves(self, on: bool) -> None:
+        """Switch the wave term on (c = sqrt(g * depth) of the pool, the speed of long
+        waves, as `jaxwater play`'s V) or off (c = 0: the paper's rule). The toggle button
+        and the V key call this; the toggle follows a call from code."""
+        from .play._physics import POOL_DEPTH
+
+        with self.lock:
+            c = float(np.sqrt(9.81 * POOL_DEPTH)) if on else 0.0
+            params = self.scene.params.replace(wave_speed=c, waves=True)
+            self.scene = self.scene.replace(params=params)
+            self.message = f"waves travel at c = {c:.3g} units/s" if on else "waves off (c = 0)"
+            if self.waves_toggle.value != bool(on):
+                self.waves_toggle.value = bool(on)  # its observer calls this again: a no-op
+            self._update_status()
+        self.request_draw()
 
     def _push_sliders(self) -> None:
         """Set the sliders to the parameters in force, remembering what was set so that the
@@ -480,7 +512,9 @@ class PoolWidget(RemoteFrameBuffer):
             if kind in ("key_down", "key_up"):
                 # the browser's "ArrowUp" is the "up" of `jaxwater.scene.MOVE_KEYS`
                 key = str(event.get("key", "")).lower().removeprefix("arrow")
-                if key in self._sc.MOVE_KEYS:
+                if key == "v" and kind == "key_down":
+                    self.set_waves(not self.waves_on)
+                elif key in self._sc.MOVE_KEYS:
                     with self.lock:
                         (self.held.add if kind == "key_down" else self.held.discard)(key)
                     self.request_draw()

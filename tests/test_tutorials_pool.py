@@ -221,3 +221,23 @@ def test_missing_opengl_gives_the_renderers_error(monkeypatch):
     monkeypatch.setattr(_renderer, "create_context", no_gl)
     with pytest.raises(_renderer.OpenGLUnavailableError, match="no EGL here"):
         notebook.PoolWidget(width=64, height=36)
+
+
+@pytest.mark.gl
+def test_waves_toggle_and_the_v_key_switch_the_wave_term_without_a_recompile(pool):
+    from jaxwater import scene as S
+    from jaxwater.play._physics import POOL_DEPTH
+
+    pool.tick(1)
+    traces = S._ADVANCE_TRACES
+    assert not pool.waves_on and float(pool.scene.params.wave_speed) == 0.0
+    pool.handle_event({"event_type": "key_down", "key": "v"})
+    assert pool.waves_on and pool.waves_toggle.value  # the button follows the key
+    c = float(pool.scene.params.wave_speed)
+    assert c == pytest.approx(np.sqrt(9.81 * POOL_DEPTH), rel=1e-6)
+    pool.handle_event({"event_type": "key_up", "key": "v"})  # only a press toggles
+    assert pool.waves_on
+    pool.tick(2)
+    assert S._ADVANCE_TRACES == traces  # c is a leaf: the same executable
+    pool.waves_toggle.value = False  # the button, as a click in the page sets it
+    assert not pool.waves_on and "waves off" in pool.status.value
