@@ -167,6 +167,13 @@ def one_pass_jacobian(fn):
     tangents are ignored.
     """
 
+    # Jitted so that the solver's several linearisations trace the rollout's tangents once
+    # (a later call with the same shapes reuses the traced program).
+    @jax.jit
+    def jac_and_value(z, args):
+        # The residuals come back as jacfwd's aux: from the same pass as the Jacobian.
+        return jax.jacfwd(lambda x: (fn(x, args),) * 2, has_aux=True)(z)
+
     @jax.custom_jvp
     def wrapped(z, args):
         return fn(z, args)
@@ -175,8 +182,7 @@ def one_pass_jacobian(fn):
     def _jvp(primals, tangents):
         z, args = primals
         dz, _ = tangents
-        # The residuals come back as jacfwd's aux: from the same pass as the Jacobian.
-        jac, y = jax.jacfwd(lambda x: (fn(x, args),) * 2, has_aux=True)(z)
+        jac, y = jac_and_value(z, args)
         return y, jac @ dz
 
     return wrapped
