@@ -210,8 +210,9 @@ _TREE_CHILD = textwrap.dedent(
     import jaxwater.fit as jf
     jf.enable_compilation_cache(sys.argv[1])
     t_import = time.time()
+    # the push at a fixed point: the default of older trees (the fits' default re-casts it)
     tg = jf.target_from_dict({
-        "test": {"kind": "landing", "mass": 2.0, "duration": 6.0},
+        "test": {"kind": "landing", "mass": 2.0, "duration": 6.0, "push": "fixed"},
         "target": {"overshoot": 0.1, "settling_time": 1.5},
         "free": {"spring": [5.0, 100.0], "damping": [0.5, 30.0]},
     })
@@ -228,7 +229,7 @@ _TREE_CHILD = textwrap.dedent(
 )
 
 
-def before_after(baseline, rounds: int = 3):
+def before_after(baseline, rounds: int = 2):
     """{tree: [(import s, first fit s, fit after compile s, success, params), ...]} for the
     baseline tree and this one, fresh processes alternating, each tree's cache filled first."""
     from pathlib import Path
