@@ -28,8 +28,11 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
+# Two workers (pytest-xdist): the suite waits on subprocesses, browsers and windows much of
+# the time, so two share the cores well (the whole suite: 13 min on 2 cores, measured).
+TEST_WORKERS ?= 2
 test: $(STAMP) sysdeps lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS)
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab tutorials $(if $(filter 0,$(shell id -u)),--allow-root)
