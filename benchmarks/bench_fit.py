@@ -149,7 +149,7 @@ def bench_jaxwater_fit(t, y):
                 "damping": [float(LO[1]), float(HI[1])],
             },
         }
-        tg = target_from_dict(spec)
+        tg = target_from_dict(spec, curve_dirs=(d,))  # the curve lies in the temporary folder
     start = {"spring": START[0], "damping": START[1]}
     t0 = time.perf_counter()
     r = fit(tg, start, progress=False)
