@@ -89,6 +89,17 @@ def test_fit_loads_no_picture_part_until_one_is_used():
                 assert node.module.lstrip(".") not in ("_frames", "_look", "_atlas_plot"), path
 
 
+def test_no_module_runs_the_numpy_oracle():
+    """`reference` is the tests' oracle only: no module of the package imports it, so none
+    can run it as its physics (the one physics is the JAX one)."""
+    users = [
+        str(p.relative_to(ROOT))
+        for p in sorted(PACKAGE.rglob("*.py"))
+        if p.name != "reference.py" and "reference" in _imported(p)
+    ]
+    assert not users, users
+
+
 def test_the_checker_sees_relative_and_absolute_imports(tmp_path):
     pkg = tmp_path / "jaxwater"
     (pkg / "fit").mkdir(parents=True)
