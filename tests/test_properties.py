@@ -1,4 +1,5 @@
-"""Property-based tests (hypothesis) of the public constructors and the fit TOML loader.
+"""Property-based tests (hypothesis) of the public constructors, the fit TOML loader and the
+CLI arguments of `jaxwater play` and `jaxwater render`.
 
 The property: every input gives either a clear error (ValueError or TypeError whose message
 names the parameter) or a finite result; never another kind of exception, never NaN. The
@@ -228,3 +229,73 @@ def test_toml_files_of_any_bytes(tmp_path_factory, data):
         assert str(path) in str(e)
     else:  # pragma: no cover - random bytes are never a whole target
         tomllib.loads(data.decode())
+
+
+# ----------------------------------------------------------------------------- the CLI
+
+# What a user may type as an option's value: numbers of every kind, as text, and non-numbers.
+TYPED = st.one_of(
+    NUMBER.map(str),
+    st.sampled_from(["nan", "inf", "-inf", "1e999", "-0", "0x10", "", " ", "1,5", "abc", "1280x"]),
+    st.text(max_size=6),
+)
+# Each command's options that take a value, and the validation its `main` runs before any
+# work (the parser is the real one, `jaxwater.cli.build_parser`).
+CLI_OPTIONS = {
+    "play": (
+        ["--spring", "--damping", "--size", "--click-force", "--frames", "--fps",
+         "--render-scale", "--quit-after", "--camera", "--preset", "--keys", "--seed"],
+        ["--frames", "5"],
+    ),
+    "render": (
+        ["--width", "--height", "--time", "--mp4-seconds", "--fps", "--colors", "--seconds"],
+        ["experiments"],
+    ),
+}  # fmt: skip
+
+
+def _validate(command, args):
+    if command == "play":
+        from jaxwater.play import validate
+    else:
+        from jaxwater.figures import validate
+    return validate(args)
+
+
+@settings(SETTINGS, max_examples=400)  # parsing and checking only: fast
+@given(
+    command=st.sampled_from(sorted(CLI_OPTIONS)),
+    data=st.data(),
+)
+def test_cli_arguments_give_a_one_line_error_naming_the_option_or_pass(
+    tmp_path_factory, command, data
+):
+    """Any value typed for one option of `jaxwater play` or `jaxwater render`: argparse's own
+    usage error (exit 2, naming the option), or the command's check before any work raises a
+    ValueError/TypeError naming it, or the arguments pass. Never another exception."""
+    import contextlib
+    import io
+
+    from jaxwater.cli import build_parser
+
+    options, base = CLI_OPTIONS[command]
+    option = data.draw(st.sampled_from(options), label="option")
+    value = data.draw(TYPED, label="value")
+    out = tmp_path_factory.mktemp("cli") / "out"
+    argv = [command, *base, "--out", str(out), f"{option}={value}"]
+    if command == "play" and option == "--quit-after":
+        argv = [command, f"{option}={value}"]  # a window option: not with headless --frames
+    parser = build_parser(command)
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            args = parser.parse_args(argv)
+    except SystemExit as e:
+        assert e.code == 2 and option in err.getvalue(), err.getvalue()
+        return
+    checked = clear_or_result(lambda: _validate(command, args), (option,))
+    assert not out.exists()  # checked, nothing written
+    if command == "play" and checked is not None:  # what passed can be used
+        config, _ = checked
+        np.random.default_rng(config.seed)
+        assert config.width > 0 and math.isfinite(config.spring)

@@ -155,6 +155,8 @@ def validate(args) -> tuple[PlayConfig, dict]:
             "--quit-after", args.quit_after, 0.0, 86400.0, "seconds", lo_open=True
         )
     opts["headless"] = headless
+    if isinstance(args.seed, bool) or not 0 <= int(args.seed) < 2**63:
+        raise ValueError(f"--seed must be an int in [0, 2**63); got {args.seed!r}")
     from .._io import check_out_dir, check_out_file
 
     if headless:
