@@ -6,9 +6,9 @@ count=N, the flag must be set before JAX starts):
   push re-cast every step, 31 x 41 vertices, 500 steps) at batch sizes (points per chunk)
   1, 4, 16, 64, 256: each timed after a warm-up sweep of the same shape, median of repeats;
 - the 64 x 64 (spring x damping) sweep of fitting/atlases/paper_pool.toml as a user runs it
-  (chunks of 1024 points, compile included, no resume), wall time and rollouts/s;
+  (the TOML's chunks of 256 points, compile included, no resume), wall time and rollouts/s;
 - peak memory (RSS) of a process that sweeps a 10^4-point grid vs one that sweeps a
-  10^5-point grid with the same chunk (a 3 x 3 pool, 50 steps, so the grid runs in seconds):
+  10^6-point grid with the same chunk (a 3 x 3 pool, 10 steps, so the grids run in minutes):
   memory is bounded by the chunk, not the grid.
 Run: python benchmarks/bench_sweep.py  (or python benchmarks/run.py bench_sweep).
 """
@@ -45,7 +45,7 @@ def _worker_speed() -> dict:
             times.append(time.perf_counter() - t0)
         out["batches"][b] = statistics.median(times)
     t0 = time.perf_counter()
-    spec.run(progress=False, out=None, chunk=1024)
+    spec.run(progress=False, out=None)  # the TOML's chunk, as `jaxwater sweep` runs it
     out["grid64"] = time.perf_counter() - t0
     return out
 
@@ -55,7 +55,7 @@ def _worker_memory(n: int) -> dict:
 
     from jaxwater.fit import SettlingTest, sweep
 
-    test = SettlingTest(kind="landing", mass=1.0, duration=1.0, pool=(3.0, 3.0))
+    test = SettlingTest(kind="landing", mass=1.0, duration=0.2, pool=(3.0, 3.0))
     side = int(round(n**0.5))
     t0 = time.perf_counter()
     sweep(
@@ -89,7 +89,7 @@ def main() -> None:
 
     with Steal() as steal:
         speed = {d: _run(["--speed"], d) for d in (1, 2)}
-        mem = {n: _run(["--memory", str(n)], 1) for n in (10**4, 10**5)}
+        mem = {n: _run(["--memory", str(n)], 1) for n in (10**4, 10**6)}
     print("\n### Sweep of the paper pool (landing, 500 steps, 1271 vertices), CPU devices\n")
     print(
         "| points per chunk | 1 device rollouts/s | 2 devices rollouts/s | 2 / 1 "
@@ -102,14 +102,14 @@ def main() -> None:
         vs = N_VERTICES * N_STEPS / 1e6
         print(f"| {b} | {r1:.2f} | {r2:.2f} | {r2 / r1:.2f} | {r1 * vs:.1f} | {r2 * vs:.1f} |")
     print(
-        "\n| 64 x 64 sweep (4096 points, chunks of 1024, compile included) | wall (s) "
+        "\n| 64 x 64 sweep (4096 points, the TOML's chunks of 256, compile included) | wall (s) "
         "| rollouts/s |"
     )
     print("|---|---:|---:|")
     for d in (1, 2):
         w = speed[d]["grid64"]
         print(f"| {d} device{'s' if d > 1 else ''} | {w:.1f} | {4096 / w:.1f} |")
-    print("\n| grid (3 x 3 pool, 50 steps, chunks of 1024) | points | wall (s) | peak RSS (MiB) |")
+    print("\n| grid (3 x 3 pool, 10 steps, chunks of 1024) | points | wall (s) | peak RSS (MiB) |")
     print("|---|---:|---:|---:|")
     for n, r in mem.items():
         print(f"| 10^{len(str(n)) - 1} | {r['points']} | {r['seconds']:.1f} | {r['rss_mib']:.0f} |")

@@ -234,7 +234,7 @@ def sees_water(camera, mesh, size) -> float:
 def frame_target_from_dict(raw: dict, path: Path | None = None, text: str = "") -> FrameTarget:
     """Check a frame target given as a dict with the TOML file's structure."""
     from ._settling import SHAPES, SettlingTest
-    from ._targets import _number, _where
+    from ._targets import _number, _where, free_and_fixed
 
     base = path.parent if path is not None else Path.cwd()
     allowed = {"test": _TEST_KEYS, "target": _TARGET_KEYS, "free": set(FREE), "fixed": set(FREE)}
@@ -387,25 +387,7 @@ def frame_target_from_dict(raw: dict, path: Path | None = None, text: str = "") 
         )
 
     # [free], [fixed]
-    free: dict[str, tuple[float, float]] = {}
-    for k, v in raw["free"].items():
-        wk = _where(path, "free", k, text)
-        if not isinstance(v, list) or len(v) != 2:
-            raise ValueError(f"{wk}: must be a bound [low, high]; got {v!r}")
-        lo, hi = (_number(x, wk) for x in v)
-        if not 0 < lo < hi:
-            raise ValueError(f"{wk}: need 0 < low < high (the fit works on a log scale); got {v!r}")
-        free[k] = (lo, hi)
-    if not free:
-        raise ValueError(f"{_where(path, 'free', None, text)}: name at least one parameter")
-    fixed = dict(DEFAULTS)
-    for k, v in raw.get("fixed", {}).items():
-        wk = _where(path, "fixed", k, text)
-        if k in free:
-            raise ValueError(f"{wk}: {k} is both free and fixed")
-        fixed[k] = _number(v, wk)
-    for k in free:
-        fixed.pop(k, None)
+    free, fixed = free_and_fixed(raw, path, text, DEFAULTS)
     s_hi = free.get("spring", (0, fixed.get("spring", 20.0)))[1]
     c_hi = free.get("damping", (0, fixed.get("damping", 5.0)))[1]
     if c_hi * DT >= 1.0 or DT * math.sqrt(s_hi) >= 2.0:

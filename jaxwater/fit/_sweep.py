@@ -35,7 +35,6 @@ import functools
 import hashlib
 import json
 import math
-import os
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -285,9 +284,7 @@ class Atlas:
                     v[:] = arr
                     v.units = UNITS[k]
                     v.long_name = LONG_NAMES[k]
-                f.flush()
-            _fsync(tmp)
-        return path
+        return path  # atomic_path fsyncs the file and the folder
 
 
 def load_atlas(path) -> Atlas:
@@ -322,14 +319,6 @@ def load_atlas(path) -> Atlas:
 
 def _untuple(d: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 # ------------------------------------------------------------------------------ the run
@@ -462,9 +451,7 @@ def _read_chunk(path: Path, key: str, n: int) -> dict[str, np.ndarray] | None:
 def _write_chunk(path: Path, key: str, res: dict[str, np.ndarray]) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
-            np.savez(f, key=np.array(key), **res)
-            f.flush()
-            os.fsync(f.fileno())
+            np.savez(f, key=np.array(key), **res)  # atomic_path fsyncs it
 
 
 def _gather(x) -> np.ndarray:
@@ -610,21 +597,7 @@ def sweep(
         test = SettlingTest(**test)
     if not isinstance(test, SettlingTest):
         raise TypeError(f"test must be a SettlingTest or a dict of its fields; got {test!r}")
-    axes = grid_axes(grid)
-    fixed_in = dict(fixed or {})
-    for k, v in fixed_in.items():
-        if k not in _RANGE:
-            raise ValueError(f"fixed {k}: not a parameter; allowed: {', '.join(AXES + ('dt',))}")
-        if k in axes:
-            raise ValueError(f"fixed {k}: {k} is swept by the grid; give it in one place")
-        _checked_value(k, v, f"fixed {k}")
-    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
-        raise ValueError(f"chunk must be an integer >= 1 (points per chunk); got {chunk!r}")
-    every = (1 if test.kind == "pool" else 5) if surface_every is None else surface_every
-    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
-        raise ValueError(f"surface_every must be an integer >= 1 (steps); got {every!r}")
-    if test.kind == "pool" and every != 1:
-        raise ValueError("surface_every: a pool test measures its surface every step (1)")
+    axes, fixed_in, every = _check_args(test, grid, fixed, chunk, surface_every)
     fx = {**DEFAULTS, "mass": float(test.mass), **{k: float(v) for k, v in fixed_in.items()}}
     for k in axes:
         fx.pop(k, None)

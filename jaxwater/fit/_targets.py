@@ -377,6 +377,33 @@ def load_target(path: str | Path, curve_dirs=()) -> Target:
     return target_from_dict(raw, path=path, text=text, curve_dirs=curve_dirs)
 
 
+def free_and_fixed(raw: dict, path, text: str, defaults: dict[str, float]):
+    """A look's ``[free]`` bounds and ``[fixed]`` values (``defaults`` for the rest), checked:
+    (free {name: (low, high)}, fixed {name: value}, without the free names)."""
+    free: dict[str, tuple[float, float]] = {}
+    for k, v in raw["free"].items():
+        w = _where(path, "free", k, text)
+        if not isinstance(v, list) or len(v) != 2:
+            raise ValueError(f"{w}: must be a bound [low, high]; got {v!r}")
+        lo, hi = (_number(x, w) for x in v)
+        if lo <= 0 or hi <= 0:
+            raise ValueError(f"{w}: bounds must be > 0 (the fit works on a log scale); got {v!r}")
+        if not lo < hi:
+            raise ValueError(f"{w}: bound is empty, need low < high; got {v!r}")
+        free[k] = (lo, hi)
+    if not free:
+        raise ValueError(f"{_where(path, 'free', None, text)}: name at least one parameter to fit")
+    fixed = dict(defaults)
+    for k, v in raw.get("fixed", {}).items():
+        w = _where(path, "fixed", k, text)
+        if k in free:
+            raise ValueError(f"{w}: {k} is both free and fixed")
+        fixed[k] = _number(v, w)
+    for k in free:
+        fixed.pop(k, None)
+    return free, fixed
+
+
 def target_from_dict(raw: dict, path: Path | None = None, text: str = "", curve_dirs=()):
     """Check a target given as a dict with the TOML file's structure (see `load_target`).
 
@@ -416,27 +443,7 @@ def target_from_dict(raw: dict, path: Path | None = None, text: str = "", curve_
     nx, nz = grid_shape(test.pool, test.spacing)  # checked by settling_test_from_table
 
     # [free], [fixed], [start]
-    free: dict[str, tuple[float, float]] = {}
-    for k, v in raw["free"].items():
-        w = _where(path, "free", k, text)
-        if not isinstance(v, list) or len(v) != 2:
-            raise ValueError(f"{w}: must be a bound [low, high]; got {v!r}")
-        lo, hi = (_number(x, w) for x in v)
-        if lo <= 0 or hi <= 0:
-            raise ValueError(f"{w}: bounds must be > 0 (the fit works on a log scale); got {v!r}")
-        if not lo < hi:
-            raise ValueError(f"{w}: bound is empty, need low < high; got {v!r}")
-        free[k] = (lo, hi)
-    if not free:
-        raise ValueError(f"{_where(path, 'free', None, text)}: name at least one parameter to fit")
-    fixed = dict(DEFAULTS)
-    for k, v in raw.get("fixed", {}).items():
-        w = _where(path, "fixed", k, text)
-        if k in free:
-            raise ValueError(f"{w}: {k} is both free and fixed")
-        fixed[k] = _number(v, w)
-    for k in free:
-        fixed.pop(k, None)
+    free, fixed = free_and_fixed(raw, path, text, DEFAULTS)
     start: dict[str, float] = {}
     start_atlas = None
     for k, v in raw.get("start", {}).items():
