@@ -63,6 +63,30 @@ def test_notebook_teaches(path):
     assert any("## Exercise" in c.source for c in md), f"{path.name} has no '## Exercise'"
 
 
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+def test_notebook_says_whose_rule_is_whose(path):
+    """The first cell carries the legend: what is the paper's, what the Unity project's and
+    what jaxwater's own."""
+    first = nbformat.read(path, as_version=4).cells[0].source
+    assert "**Where things come from.**" in first, path.name
+    legend = first[first.index("**Where things come from.**") :]
+    for who in ("**Paper**", "**Unity project**", "**jaxwater**"):
+        assert who in legend, f"{path.name}: the legend names no {who}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+def test_exercises_leave_the_answer_folded(path):
+    """A cell that holds an exercise's answer is folded (JupyterLab's source_hidden), under a
+    "Check your answer" heading, so the exercise stays open."""
+    cells = nbformat.read(path, as_version=4).cells
+    for i, c in enumerate(cells):
+        head = c.source.strip().splitlines()[0].lower() if c.source.strip() else ""
+        if c.cell_type == "markdown" and "check your answer" in head:
+            nxt = cells[i + 1]
+            assert nxt.cell_type == "code", path.name
+            assert nxt.metadata.get("jupyter", {}).get("source_hidden") is True, path.name
+
+
 def test_readme_lists_every_notebook():
     text = (TUTORIALS / "README.md").read_text()
     missing = [p.name for p in NOTEBOOKS if p.name not in text]
