@@ -85,26 +85,16 @@ def bench_wave_term(n: int = 256, k: int = 4, courant: float = 0.3, n_steps: int
     """Rollout steps/s with c = 0 (the paper's rule) and with the wave term, in one run,
     interleaved so that all see the same machine load; medians and best of the repeats.
 
-    With c = 0 `rollout` scans cache-sized blocks of vertices through all steps; the wave
-    term couples neighbours, so it scans the whole mesh step by step. The row "c = 0, whole
-    mesh" is the paper's rule scanned that way too: it splits the cost into the blocking's
-    gain and the wave term's own work."""
-    from jaxwater import _water
+    Every row is `rollout` (the whole mesh scanned step by step), so the ratio is the wave
+    term's own cost."""
 
     mesh, pts, nrm, f = _case((float(n - 1), float(n - 1)), 1.0, k)
     pushes = jw.Pushes(pts, nrm, f)
     state = jw.WaterState.rest(mesh)
     c = courant * mesh.spacing / 0.02
     paper = jw.WaterParams()
-    rest = _water._rest_rows(mesh, state.displacement.dtype)
-    whole = jax.jit(
-        lambda p: _water._scan_rows(
-            p, rest, _water._to_rows(state), pushes, n_steps, 1, lambda r: None
-        )[0][1]
-    )
     cases = {
-        "c = 0 (rollout, blocked)": lambda: jw.rollout(paper, mesh, state, pushes, n_steps)[0],
-        "c = 0, whole mesh": lambda: whole(paper),
+        "c = 0 (the paper's rule)": lambda: jw.rollout(paper, mesh, state, pushes, n_steps)[0],
         "reflecting": lambda: jw.rollout(
             jw.WaterParams(wave_speed=c), mesh, state, pushes, n_steps
         )[0],
@@ -132,7 +122,7 @@ def bench_wave_term(n: int = 256, k: int = 4, courant: float = 0.3, n_steps: int
 def main_waves() -> dict:
     r = bench_wave_term()
     med, best = r["median_s"], r["best_s"]
-    base = "c = 0 (rollout, blocked)"
+    base = "c = 0 (the paper's rule)"
     print(f"\n## Wave term ({r['grid']}, K = {r['K']}, Courant {r['courant']})\n")
     print("| step | median ms/step | vs c = 0 | best ms/step | vs c = 0 |")
     print("|---|---:|---:|---:|---:|")

@@ -26,8 +26,8 @@ Speed (see benchmarks/bench_water.py): inside the solver the state is kept as si
 (ux, uy, uz, vx, vy, vz) rather than (V, 3): with one (V, 3) or (3, V) array per output, XLA
 fused the velocity update per component and re-derived |d|^2, the rsqrt and the divide for
 x, y and z (3x the work); with rows each push's scale F dt / ((1 + r^2) |d|) is one rsqrt per
-vertex, shared by the three components. Pushes run in a fori_loop, and water-only rollouts
-scan cache-sized blocks of vertices through all steps. `rollout` converts to rows once.
+vertex, shared by the three components. Pushes run in a fori_loop; `rollout` scans the whole
+mesh step by step and converts to rows once.
 """
 
 from __future__ import annotations
@@ -803,14 +803,6 @@ def _water_cause(params: WaterParams, pushes: Pushes) -> str:
     )
 
 
-# Vertices of the water-only rule never interact (each sees the same push points), so for
-# records that split by vertex the rollout runs block by block: every block of this many
-# vertices is scanned through all steps while its state stays in the CPU cache. It gives
-# the same numbers as scanning the whole mesh step by step, a few times faster on large grids.
-# The wave term couples neighbours, so with it on the whole mesh is scanned step by step.
-_BLOCK = 4096
-
-
 def _scan_rows(params, rest, rows0, pushes, n_out, every, record):
     """Scan the row-layout step over time; record(rows) after every ``every`` steps."""
     if pushes.timed:
@@ -840,51 +832,9 @@ def _rollout(params, mesh, state, pushes, n_steps, record, every, traced_checks=
     rest = _rest_rows(mesh, dtype)
     rows0 = _to_rows(state)
     n_out = n_steps // every
-    v = rows0[0].shape[0]
-    by_vertex = (
-        record is None
-        or isinstance(record, probe)
-        or (isinstance(record, str) and record == "state")
+    rows, recs = _scan_rows(
+        params, rest, rows0, pushes, n_out, every, lambda r: _record_rows(record, r)
     )
-    if not by_vertex or v <= _BLOCK or params.waves:
-        rows, recs = _scan_rows(
-            params, rest, rows0, pushes, n_out, every, lambda r: _record_rows(record, r)
-        )
-        return _from_rows(rows), recs
-
-    nb = -(-v // _BLOCK)
-    pad = nb * _BLOCK - v
-
-    def split(a):
-        return jnp.pad(a, (0, pad)).reshape(nb, _BLOCK)
-
-    def merge(a):  # (nb, ..., _BLOCK) -> (..., V)
-        a = jnp.moveaxis(a, 0, -2)
-        return a.reshape(a.shape[:-2] + (nb * _BLOCK,))[..., :v]
-
-    if isinstance(record, probe):  # every block records the probes' slots; merged below
-        owner = record.indices // _BLOCK
-        local = record.indices % _BLOCK
-        block_record = lambda r: r[record.axis][local]
-    elif record is None:
-        block_record = lambda r: None
-    else:
-        block_record = lambda r: jnp.stack(r)
-
-    def one_block(args):
-        rest_b, rows_b = args
-        return _scan_rows(params, rest_b, rows_b, pushes, n_out, every, block_record)
-
-    blocks = (tuple(map(split, rest)), tuple(map(split, rows0)))
-    rows_b, recs_b = lax.map(one_block, blocks)
-    rows = tuple(merge(r) for r in rows_b)
-    if isinstance(record, probe):  # recs_b (nb, n_out, P): each probe from its own block
-        recs = recs_b[owner, :, jnp.arange(owner.shape[0])].T
-    elif record is None:
-        recs = None
-    else:  # (nb, n_out, 6, _BLOCK) -> the (n_out, V, 3) trajectory
-        full = merge(jnp.moveaxis(recs_b, -2, 1))  # (6, n_out, V)
-        recs = _from_rows(tuple(full[i] for i in range(6)))
     return _from_rows(rows), recs
 
 

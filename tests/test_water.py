@@ -333,10 +333,9 @@ def test_bad_pushes():
         )
 
 
-def test_blocked_rollout_equals_step_by_step():
-    # 100 x 100 vertices: more than one vertex block (with padding) in `rollout`.
+def test_rollout_on_a_large_mesh_equals_step_by_step():
+    # 100 x 100 vertices: the recorded trajectory and probes of `rollout` are `step`'s.
     mesh = jw.grid_mesh((99.0, 99.0), 1.0)
-    assert mesh.n_vertices > 2 * jw._water._BLOCK
     rng = np.random.default_rng(5)
     pts, nrm, f = _random_case(rng, mesh, 3)
     pushes = jw.Pushes(pts * 10, nrm, f)
