@@ -230,16 +230,6 @@ def test_output_set_all_or_nothing(tmp_path):
 
 
 # ---- the cache -----------------------------------------------------------------------------
-@pytest.fixture
-def cache_restored():
-    from jax.experimental.compilation_cache import compilation_cache
-
-    old = jax.config.jax_compilation_cache_dir
-    yield
-    compilation_cache.reset_cache()
-    jax.config.update("jax_compilation_cache_dir", old)
-
-
 def test_unusable_cache_folder_falls_back_with_one_warning(tmp_path, capsys, cache_restored):
     from jaxwater.fit import _cache
 

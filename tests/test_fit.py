@@ -368,17 +368,6 @@ def test_settling_test_checks():
         SettlingTest(kind="release", push="recast")
 
 
-@pytest.fixture
-def cache_restored():
-    """Whatever a test does to JAX's persistent cache, the folder is put back afterwards."""
-    from jax.experimental.compilation_cache import compilation_cache
-
-    old = jax.config.jax_compilation_cache_dir
-    yield
-    compilation_cache.reset_cache()
-    jax.config.update("jax_compilation_cache_dir", old)
-
-
 def test_enable_compilation_cache_keeps_compiled_programs_there(tmp_path, cache_restored):
     from jaxwater.fit import enable_compilation_cache
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _curves import write_curve
 
 import jaxwater as jw
 from jaxwater import metrics
@@ -119,9 +120,7 @@ def test_hidden_truth_made_with_the_pools_rule_is_fitted_back_within_2_percent(t
     # (25 % off) when the default was the fixed point.
     truth = {"spring": 33.0, "damping": 3.0}
     t, y = probe_curve_np(SettlingTest(**LANDING), jw.WaterParams(**truth))
-    (tmp_path / "c.csv").write_text(
-        "t,depth\n" + "\n".join(f"{a:.4f},{b:.7f}" for a, b in zip(t, y)) + "\n"
-    )
+    write_curve(tmp_path / "c.csv", t, y, digits=7)
     toml = tmp_path / "hidden.toml"
     toml.write_text(
         '[test]\nkind = "landing"\nmass = 2.0\nduration = 6.0\n'
@@ -141,9 +140,7 @@ def test_hidden_truth_recorded_in_the_pool_is_fitted_back_by_a_pool_test(tmp_pat
     truth = {"spring": 33.0, "damping": 5.0}
     test = SettlingTest(kind="pool", mass=2.0, duration=4.0)
     t, y = probe_curve_np(test, jw.WaterParams(**truth))
-    (tmp_path / "c.csv").write_text(
-        "t,depth\n" + "\n".join(f"{a:.4f},{b:.7f}" for a, b in zip(t, y)) + "\n"
-    )
+    write_curve(tmp_path / "c.csv", t, y, digits=7)
     toml = tmp_path / "pool.toml"
     toml.write_text(
         '[test]\nkind = "pool"\nmass = 2.0\nduration = 4.0\n'

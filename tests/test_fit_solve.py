@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _curves import write_curve
 
 import jaxwater as jw
 from jaxwater import metrics
@@ -146,7 +147,7 @@ def noisy_curve():
 def test_curve_is_recovered_within_1_percent_from_far_starts(noisy_curve, tmp_path):
     truth, t, y = noisy_curve
     csv = tmp_path / "c.csv"
-    csv.write_text("t,depth\n" + "\n".join(f"{a:.4f},{b:.6f}" for a, b in zip(t, y)) + "\n")
+    write_curve(csv, t, y)
     toml = tmp_path / "c.toml"
     toml.write_text(
         '[test]\nkind = "impact"\nmass = 2.0\nduration = 6.0\n'
@@ -232,9 +233,7 @@ def test_cli_unreachable_exits_1_keeps_previous_result_and_plots(noisy_curve, tm
     from jaxwater import cli
 
     _, t, y = noisy_curve
-    (tmp_path / "c.csv").write_text(
-        "t,depth\n" + "\n".join(f"{a:.4f},{b:.6f}" for a, b in zip(t, y)) + "\n"
-    )
+    write_curve(tmp_path / "c.csv", t, y)
     toml = tmp_path / "bad.toml"
     toml.write_text(
         '[test]\nkind = "impact"\nmass = 2.0\nduration = 6.0\n'
