@@ -274,22 +274,12 @@ def surface_measures(triangles, rest, spacing, shape, water, xp=np):
 
 
 def _surface(scene: Scene, water: np.ndarray):
+    """(T,) flipped triangles, steepest slope (degrees) and roughness (RMS discrete Laplacian
+    of the heights, 1 / world units) of each rest + displacement frame."""
     m = scene.mesh
     return surface_measures(
         np.asarray(m.triangles), np.asarray(m.rest), m.spacing, m.shape, water, np
     )
-
-
-def _mesh_metrics(scene: Scene, water: np.ndarray):
-    """(T,) flipped triangles and steepest slope (degrees) of rest + displacement frames."""
-    flipped, slope, _ = _surface(scene, water)
-    return flipped.astype(int), slope
-
-
-def _roughness(scene: Scene, water: np.ndarray) -> np.ndarray:
-    """(T,) RMS of the discrete Laplacian of the heights (rest + displacement) over the
-    grid's interior, per frame (units^-1: height curvature; 0 for a plane)."""
-    return _surface(scene, water)[2]
 
 
 def run_experiment(
@@ -314,7 +304,8 @@ def run_experiment(
     pos = np.asarray(traj.bodies.position, dtype=np.float64)
     k = 1  # the pushed body (0 is the player)
     depth = _depth_under(scene, water, pos, k)
-    flipped, slope = _mesh_metrics(scene, water)
+    flipped, slope, rough = _surface(scene, water)  # every frame, once
+    flipped = flipped.astype(int)
     after = t >= PUSH_END_S - 1e-9
     ta, da = t[after], depth[after]
     x0, x1, z0, z1 = scene.bounds
@@ -323,7 +314,7 @@ def run_experiment(
     bob_from = t >= t[-1] - BOB_S + 1e-9
     m = {
         "peak_depth": float(np.max(depth)),
-        "roughness": float(np.max(_roughness(scene, water))),
+        "roughness": float(np.max(rough)),
         "bob": float(np.ptp(pos[bob_from, k, 1])),
         "steady_sag": metrics.steady_sag(ta, da),
         "predicted_sag": _predicted_sag(scene, k),
