@@ -157,10 +157,13 @@ def chromium(pw, profile: Path, width: int = 1280, height: int = 1000):
 KERNEL_IDLE = """() => { const k = window.jupyterapp?.shell?.currentWidget?.sessionContext
                          ?.session?.kernel;
                          return k && k.connectionStatus === 'connected' && k.status === 'idle'; }"""
-ALL_RAN = """() => { const ps = [...document.querySelectorAll('.jp-CodeCell .jp-InputPrompt')];
-                     const k = window.jupyterapp.shell.currentWidget.sessionContext.session?.kernel;
-                     return ps.length > 0 && k.status === 'idle'
-                            && ps.every(p => /\\[\\d+\\]/.test(p.textContent)); }"""
+# From the notebook's model, not its DOM: a cell whose input is collapsed, or one that Lab's
+# windowing has not drawn, shows no "[n]" prompt although it ran.
+ALL_RAN = """() => { const nb = window.jupyterapp.shell.currentWidget;
+                     const k = nb.sessionContext.session?.kernel;
+                     const cells = [...nb.content.model.cells].filter(c => c.type === 'code');
+                     return cells.length > 0 && k.status === 'idle'
+                            && cells.every(c => c.executionCount !== null); }"""
 
 
 def open_notebook(page, url: str, token: str, name: str) -> None:
@@ -179,7 +182,7 @@ def run_all(page, timeout_ms: int = 150_000) -> None:
 
 
 # In the page: every decoded frame of the pool's <img> is drawn into a canvas and the purple
-# player's centroid found in it (every second pixel); key presses are time-stamped where the
+# player's centroid found in it (drawn at half size); key presses are time-stamped where the
 # browser dispatches them. Times are performance.now() in milliseconds.
 PROBE_JS = """(sel) => {
   const img = document.querySelector(sel);
@@ -192,15 +195,17 @@ PROBE_JS = """(sel) => {
     const t = performance.now();
     const w = img.naturalWidth, h = img.naturalHeight;
     if (!w || !h) { return; }
-    if (cv.width !== w) { cv.width = w; }
-    if (cv.height !== h) { cv.height = h; }
-    cx.drawImage(img, 0, 0);
-    const d = cx.getImageData(0, 0, w, h).data;
+    // drawn at half size: a quarter of the pixels to read back, the same centroid
+    const cw = w >> 1, ch = h >> 1;
+    if (cv.width !== cw) { cv.width = cw; }
+    if (cv.height !== ch) { cv.height = ch; }
+    cx.drawImage(img, 0, 0, cw, ch);
+    const d = cx.getImageData(0, 0, cw, ch).data;
     let n = 0, sx = 0, sy = 0;
-    for (let y = 0; y < h; y += 2) {
-      for (let x = 0; x < w; x += 2) {
-        const i = 4 * (y * w + x), r = d[i], g = d[i + 1], b = d[i + 2];
-        if (b > r + 20 && r > g + 25 && r > 50) { n++; sx += x; sy += y; }
+    for (let y = 0; y < ch; y++) {
+      for (let x = 0; x < cw; x++) {
+        const i = 4 * (y * cw + x), r = d[i], g = d[i + 1], b = d[i + 2];
+        if (b > r + 20 && r > g + 25 && r > 50) { n++; sx += 2 * x; sy += 2 * y; }
       }
     }
     rec.frames.push([t, n ? sx / n : NaN, n ? sy / n : NaN, n]);

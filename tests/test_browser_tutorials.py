@@ -1,10 +1,11 @@
-"""Browser test of tutorial 08: JupyterLab on 127.0.0.1 with a token, Debian's chromium driven by
+"""Browser tests of tutorials 08 and 06. Tutorial 08: JupyterLab on 127.0.0.1 with a token, Debian's chromium driven by
 Playwright (the system browser: nothing is downloaded), run all cells, then use the pool like
 a person: keys move the player and change the frame, the page's frame rate and key-to-motion
 latency are measured from the frames it decodes, a slider changes a parameter (an
 out-of-range one is refused and snaps back, with a message), code moves the slider, the
 pyvista view draws a canvas, and after a page reload the pool is back or the page says how
-to get it back.
+to get it back. Tutorial 06: every cell runs, its plots are drawn, and "fit from here" fits
+from the sliders and moves them.
 
 Screenshots go to the test's tmp dir (``screenshots/``). Speed is measured properly in ``benchmarks/bench_notebook.py``; here the
 figures are printed and held only to floors a loaded machine still meets.
@@ -144,6 +145,10 @@ def test_pool_notebook_in_jupyterlab(lab, tmp_path):
         assert status["page-fps"] > 0, "the status line does not show the page's frame rate"
         assert len(seen) >= len(lat) - 1, f"the player's motion was not seen: {lat}"
         assert np.median(seen) < MAX_MEDIAN_LATENCY_MS, lat
+        # The frames came over a kernel websocket with TCP_NODELAY (jaxwater.lab, enabled
+        # by installing jaxwater): without it each frame waits ~40 ms on Nagle's algorithm.
+        log = (tmp_path / "server.log").read_text()
+        assert "jaxwater.lab: kernel websockets send without delay" in log, log[-3000:]
 
         # --- a click on the water pushes it there ------------------------------------------
         frame.click(position={"x": box["width"] / 2, "y": box["height"] * 0.62})
@@ -234,3 +239,69 @@ def test_pool_notebook_in_jupyterlab(lab, tmp_path):
         page.screenshot(path=str(shots / "05_reloaded.png"))
         print(f"after a reload {how}")
         print(f"ran all cells in {ran:.0f} s; whole test {time.monotonic() - t0:.0f} s; {shots}")
+
+
+NOTEBOOK_06 = ROOT / "tutorials" / "06_fitting_a_look.ipynb"
+
+
+def test_fitting_notebook_in_jupyterlab(tmp_path):
+    """Tutorial 06 in Lab as a learner uses it: every cell runs without an error, the plots
+    are drawn, and in "Fit it yourself" a slider redraws the curve and **fit from here** fits
+    from the sliders' values and moves them to the answer."""
+    try:
+        with _lab.jupyter_lab(tmp_path, [NOTEBOOK_06]) as (url, token):
+            _use_fitting_notebook(url, token, tmp_path)
+    except _lab.LabError as err:
+        pytest.fail(str(err))
+
+
+def _use_fitting_notebook(url: str, token: str, tmp_path: Path) -> None:
+    from playwright.sync_api import sync_playwright
+
+    shots = tmp_path / "screenshots"
+    shots.mkdir()
+    with sync_playwright() as pw, _lab.chromium(pw, tmp_path / "chromium-profile") as ctx:
+        page = ctx.new_page()
+        _lab.open_notebook(page, url, token, NOTEBOOK_06.name)
+        try:
+            _lab.run_all(page, timeout_ms=300_000)
+        finally:
+            page.screenshot(path=str(shots / "06_ran_all.png"), full_page=True)
+        errors = page.locator("[data-mime-type='application/vnd.jupyter.error']")
+        assert errors.count() == 0, errors.first.inner_text()[:2000]
+        plots = page.locator(".jp-OutputArea-output img")
+        assert plots.count() >= 3, f"{plots.count()} plots drawn"
+        for i in range(plots.count()):
+            plots.nth(i).scroll_into_view_if_needed()
+            img = _png(plots.nth(i).screenshot())
+            assert img.std() > 5, f"plot {i} is blank"
+        # --- "Fit it yourself": the sliders redraw, the button fits from them ---------------
+        spring = page.locator(".widget-slider", has_text="spring").first
+        spring.scroll_into_view_if_needed()
+        info = page.locator(".widget-html", has_text="want").first
+        before = info.inner_text()
+        spring.locator(".noUi-handle").click()
+        for _ in range(10):
+            page.keyboard.press("ArrowLeft")  # 0.01 a step: spring 20 -> 19.9
+        page.wait_for_function(
+            "(b) => [...document.querySelectorAll('.widget-html')].some(e =>"
+            " e.innerText.includes('want') && e.innerText !== b)",
+            arg=before,
+            timeout=30_000,
+        )
+        assert _readout(spring) == pytest.approx(19.9)
+        page.get_by_role("button", name="fit from here").click()
+        page.wait_for_function(
+            "() => [...document.querySelectorAll('.widget-html pre')].some(e =>"
+            " e.innerText.includes('params:'))",
+            timeout=120_000,
+        )
+        # The table stays: the sliders' echoes redraw the curve, not the fit's report.
+        page.wait_for_timeout(1500)
+        table = page.locator(".widget-html pre").first
+        table.scroll_into_view_if_needed()
+        page.screenshot(path=str(shots / "06_fit_from_here.png"))
+        text = table.inner_text()
+        print(f"\nfit from here:\n{text}\n{shots}")
+        assert text.startswith("target jelly:"), text
+        assert _readout(spring) != pytest.approx(19.9, abs=0.05), "the fit did not move the slider"
