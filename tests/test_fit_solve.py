@@ -203,7 +203,8 @@ def test_shipped_looks_refit_to_their_stored_results(tmp_path, capsys):
         assert rec["success"] is True and rec["jaxwater_version"], p.name
         assert rec["target"]["spec"] == tg.raw, f"{p.name}: stored result is for another target"
         start = "\n[start]\n" + "".join(f"{k} = {rec['params'][k]!r}\n" for k in tg.free)
-        (tmp_path / p.name).write_text(p.read_text() + start)
+        own = p.read_text().split("\n[start]\n")[0]  # a look's own [start] is its last table
+        (tmp_path / p.name).write_text(own + start)
         stored.append((tg, rec))
         copies.append(str(tmp_path / p.name))
     assert cli.main(["fit", *copies, "--quiet", "--no-cache"]) == 0
@@ -259,3 +260,18 @@ def test_plot_result_figure_for_notebooks(metric_fits, tmp_path):
     assert len(fig.axes) >= 2  # curve, landscape (+ colour bar)
     assert (tmp_path / "p.png").stat().st_size > 20_000
     assert math.isfinite(r.residual)
+
+
+def test_stormy_needs_its_start():
+    # fitting/README.md and stormy.toml say: the deep stormy look is not reached from the
+    # default start, and is reached from the [start] it ships with.
+    shipped = load_target(FITTING / "stormy.toml")
+    assert shipped.start
+    bare = target_from_dict({k: v for k, v in shipped.raw.items() if k != "start"})
+    assert not bare.start
+    assert not fit_batch([bare], progress=False)[0].success
+    r = fit_batch([shipped], progress=False)[0]
+    assert r.success, r.table()
+    stored = json.loads((FITTING / "stormy.json").read_text())["params"]
+    for k in shipped.free:
+        assert r.params[k] == pytest.approx(stored[k], rel=0.01), k
