@@ -6,13 +6,14 @@ the next one once the page has confirmed (two frames in flight, jupyter-rfb's de
 the frame rate is two frames per round trip between kernel and page.
 
 Jupyter server relays every kernel message over a websocket that it leaves with Nagle's
-algorithm on (tornado's default: "small messages may be delayed and/or combined"). A small
-message that follows a frame then waits for the browser's delayed acknowledgement, about
-40 ms on Linux. Measured on the pool at 640x360 (``benchmarks/bench_notebook.py``, 2 cores,
-chromium headless): jupyter-rfb's own figures gave a round trip of 86 ms, 43 ms each way,
-so the page saw 20 frames a second. With ``TCP_NODELAY`` on the socket (tornado's
-``set_nodelay(True)``, which its documentation recommends for exactly this) the round trip
-fell to 49 ms and the page saw 34 frames a second.
+algorithm on (tornado's default: "small messages may be delayed and/or combined"), and a
+message held that way can wait for the peer's delayed acknowledgement, about 40 ms on Linux.
+Measured on the pool at 640x360 (``benchmarks/bench_notebook.py``, 2 cores, chromium
+headless): jupyter-rfb's own figures gave a round trip of 86 ms, 43 ms each way, for a
+kernel that draws a frame in 6-9 ms, and the page saw 20 frames a second. With
+``TCP_NODELAY`` on the socket (tornado's ``set_nodelay(True)``, which its documentation
+recommends for this case) the round trip fell to 49 ms, and the page saw 31 frames a second
+(both ways in one run of the benchmark; key to visible motion stayed at about 90 ms).
 
 This extension sets ``TCP_NODELAY`` on each kernel websocket. It does so through the
 server's public setting ``ServerApp.kernel_websocket_connection_class``: it swaps the default
