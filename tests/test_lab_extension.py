@@ -1,6 +1,7 @@
 """The server extension jaxwater.lab: installed and enabled with jaxwater, it gives kernel
 websockets TCP_NODELAY (the live pool: 31 frames/s at the page instead of 20, measured in
-benchmarks/bench_notebook.py) by swapping Jupyter server's default connection class, and keeps any other configured class."""
+benchmarks/bench_notebook.py) by swapping Jupyter server's default connection class, and
+keeps any other configured class."""
 
 from __future__ import annotations
 
