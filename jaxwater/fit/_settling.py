@@ -185,6 +185,22 @@ def _push(mesh: Mesh, state: WaterState, push: str, force) -> Pushes:
     return Pushes(pts, n, jnp.full((1,), force))
 
 
+@functools.partial(jax.jit, static_argnames="push")
+def _probe_step(params, mesh, rest, rows, f, push):
+    """One step of the probe's rollout: the test's push of ``f`` newtons (``push`` "fixed" or
+    "recast"; None: no push), then the water step.
+
+    Jitted on its own so that JAX traces it once: a fit traces the rollout and the resting
+    state (`_resting_state` steps it too) several times (optimistix's shape check, the LM
+    step's Jacobian, NelderMead, the check), and each later trace reuses this step's traced
+    program instead of tracing the step again. Measured on bench_fit.py's metric target with
+    the cache warm: a second process's first fit took 3.48 s with the step inlined and
+    3.24 s with it jitted (medians of 3 and 4 processes, one session).
+    """
+    pushes = Pushes.none() if push is None else _push(mesh, _from_rows(rows), push, f)
+    return _step_rows(params, rest, rows, pushes)
+
+
 def _resting_state(params: WaterParams, mesh: Mesh, push: str, force) -> WaterState:
     """The resting state under the push: spring u = (Eq. 1 acceleration at u), per vertex.
 
@@ -206,9 +222,7 @@ def _resting_state(params: WaterParams, mesh: Mesh, push: str, force) -> WaterSt
 
     def accel(u):
         st = WaterState(displacement=u, velocity=jnp.zeros_like(u))
-        return _from_rows(
-            _step_rows(unit, rest, _to_rows(st), _push(mesh, st, push, force))
-        ).velocity
+        return _from_rows(_probe_step(unit, mesh, rest, _to_rows(st), force, push)).velocity
 
     def body(_, u):
         return 0.5 * u + 0.5 * accel(u) / params.spring
@@ -234,9 +248,10 @@ def _probe_rollout(
     ft = state0.displacement.dtype
     rest = _rest_rows(mesh, ft)
 
+    kind = None if forces is None else push
+
     def body(rows, f):
-        pushes = Pushes.none() if forces is None else _push(mesh, _from_rows(rows), push, f)
-        rows = _step_rows(params, rest, rows, pushes)
+        rows = _probe_step(params, mesh, rest, rows, f, kind)
         return rows, rows[1][idx]
 
     if forces is None:
