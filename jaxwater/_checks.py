@@ -19,6 +19,7 @@ Physics-side module (numpy only). Why each check exists:
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
@@ -33,6 +34,7 @@ __all__ = [
     "available_memory",
     "check_index",
     "check_memory",
+    "env_flag",
     "first_nonfinite",
     "format_bytes",
     "in_dtype",
@@ -44,6 +46,23 @@ MAX_MASS = 1.0e4  # kg: one body (its weight m g = 98 kN pushes the water 1e4 ti
 MAX_GRAVITY = 1.0e3  # world units / s^2 (100 g)
 MAX_STEPS = 10**9  # steps of one run (int32 counters; 10^9 water steps take hours)
 MIN_DT = 1.0e-6  # seconds: below, u += v dt moves nothing in float32 and a second needs 1e6 steps
+
+
+_ON = ("1", "true", "yes", "on")
+_OFF = ("0", "false", "no", "off")
+
+
+def env_flag(name: str, default: bool) -> bool:
+    """The on/off environment variable ``name``: 1/0, true/false, yes/no or on/off (any
+    case); unset or empty gives ``default``, anything else is refused by name."""
+    raw = os.environ.get(name, "").strip().lower()
+    if not raw:
+        return default
+    if raw in _ON:
+        return True
+    if raw in _OFF:
+        return False
+    raise ValueError(f"{name} must be one of 1/0, true/false, yes/no, on/off; got {raw!r}")
 
 
 class NonFiniteError(ValueError):

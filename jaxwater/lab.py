@@ -30,13 +30,13 @@ Loading it imports jaxwater (and so JAX) into the server process once, at start.
 
 from __future__ import annotations
 
-import os
-
 from jupyter_server.services.kernels.connection.channels import ZMQChannelsWebsocketConnection
+
+from ._checks import env_flag
 
 __all__ = ["NODELAY_ENV", "NoDelayKernelConnection"]
 
-NODELAY_ENV = "JAXWATER_LAB_NODELAY"  # "0" leaves the server's connection class alone
+NODELAY_ENV = "JAXWATER_LAB_NODELAY"  # off (0/false/no/off) leaves the connection class alone
 
 
 class NoDelayKernelConnection(ZMQChannelsWebsocketConnection):
@@ -55,10 +55,9 @@ def _jupyter_server_extension_points():
 def _load_jupyter_server_extension(serverapp) -> None:
     settings = serverapp.web_app.settings
     current = settings.get("kernel_websocket_connection_class")
-    raw = os.environ.get(NODELAY_ENV, "1").strip().lower()
-    if raw in ("0", "false", "no", "off"):
+    if not env_flag(NODELAY_ENV, True):
         serverapp.log.info(
-            "jaxwater.lab: %s=%s, kernel websockets left as they are", NODELAY_ENV, raw
+            "jaxwater.lab: %s is off, kernel websockets left as they are", NODELAY_ENV
         )
     elif current is ZMQChannelsWebsocketConnection:
         settings["kernel_websocket_connection_class"] = NoDelayKernelConnection

@@ -28,7 +28,7 @@ import ipywidgets as widgets
 import numpy as np
 from jupyter_rfb import RemoteFrameBuffer
 
-from ._checks import MAX_CLICK_FORCE, NonFiniteError
+from ._checks import MAX_CLICK_FORCE, NonFiniteError, env_flag
 
 __all__ = [
     "BACKEND_ENV",
@@ -47,18 +47,11 @@ SMOKE_ENV = "JAXWATER_SMOKE"
 # kernel); "client"/"server" pick its two halves; "html" is a standalone vtk.js page;
 # "static" is a PNG rendered off screen (what CI uses); "none" shows a separate window.
 PYVISTA_BACKENDS = ("trame", "client", "server", "html", "static", "none")
-_TRUE = ("1", "true", "yes", "on")
-_FALSE = ("", "0", "false", "no", "off")
 
 
 def smoke() -> bool:
     """True when the tutorials should run at their small size (``JAXWATER_SMOKE=1``)."""
-    raw = os.environ.get(SMOKE_ENV, "").strip().lower()
-    if raw in _TRUE:
-        return True
-    if raw in _FALSE:
-        return False
-    raise ValueError(f"{SMOKE_ENV} must be one of 1/0, true/false, yes/no, on/off; got {raw!r}")
+    return env_flag(SMOKE_ENV, False)
 
 
 def size(full, small):

@@ -11,6 +11,7 @@ import subprocess
 import sys
 from types import SimpleNamespace
 
+import pytest
 from jupyter_server.services.kernels.connection.channels import ZMQChannelsWebsocketConnection
 
 from jaxwater import lab
@@ -79,3 +80,9 @@ def test_the_environment_switch_leaves_the_default(monkeypatch):
     assert (
         app.web_app.settings["kernel_websocket_connection_class"] is ZMQChannelsWebsocketConnection
     )
+
+
+def test_a_bad_environment_switch_is_refused_by_name(monkeypatch):
+    monkeypatch.setenv(lab.NODELAY_ENV, "sometimes")
+    with pytest.raises(ValueError, match="JAXWATER_LAB_NODELAY must be one of"):
+        lab._load_jupyter_server_extension(_serverapp(ZMQChannelsWebsocketConnection))
