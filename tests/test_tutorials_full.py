@@ -22,6 +22,8 @@ FULL = {
     "06_fitting_a_look": ("every wanted metric reached within tolerance", "target honey: reached"),
     "08_interactive_pool": ("player moved from", "dent under the player"),
 }
+# notebook -> what its output must not say at full size (06: a shipped look not reached)
+NEVER = {"06_fitting_a_look": (" | False\n",)}
 
 pytestmark = [pytest.mark.gl, pytest.mark.slow]
 
@@ -56,3 +58,5 @@ def test_notebook_executes_at_full_size(name, tmp_path, monkeypatch):
     print(f"{notebook.name} at full size: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     for line in FULL[name]:
         assert line in text, f"{name}: {line!r} not in its output: {text[-2000:]}"
+    for line in NEVER.get(name, ()):
+        assert line not in text, f"{name}: {line!r} in its output: {text[-2000:]}"
