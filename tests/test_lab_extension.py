@@ -41,22 +41,16 @@ def test_another_configured_connection_class_is_kept():
     assert app.web_app.settings["kernel_websocket_connection_class"] is Gateway
 
 
-def test_connect_sets_nodelay_before_connecting():
+def test_connect_sets_nodelay_before_connecting(monkeypatch):
     calls = []
     conn = lab.NoDelayKernelConnection.__new__(lab.NoDelayKernelConnection)
     handler = SimpleNamespace(set_nodelay=lambda v: calls.append(("nodelay", v)))
     # connect() only touches the handler, then the parent's connect
     object.__setattr__(conn, "_trait_values", {"websocket_handler": handler})
-
-    def parent_connect(self):
-        calls.append(("connect", None))
-
-    orig = ZMQChannelsWebsocketConnection.connect
-    ZMQChannelsWebsocketConnection.connect = parent_connect
-    try:
-        conn.connect()
-    finally:
-        ZMQChannelsWebsocketConnection.connect = orig
+    monkeypatch.setattr(
+        ZMQChannelsWebsocketConnection, "connect", lambda self: calls.append(("connect", None))
+    )
+    conn.connect()
     assert calls == [("nodelay", True), ("connect", None)]
 
 
