@@ -143,3 +143,35 @@ def test_second_process_finds_every_fit_program_in_the_persistent_cache(tmp_path
     assert len(entries[0]) >= 3  # the solver, the fresh-rollout check, ...
     assert entries[1] == entries[0]
     assert outs[1] == outs[0] and outs[0][2] is True
+
+
+def test_nm_stop_resolves_the_metrics_far_inside_their_tolerances(monkeypatch):
+    """The polish's stopping rule (`NM_RTOL`, `NM_ATOL`: a thousandth of the loss, whose unit
+    is one tolerance squared, and of the parameters' logits): it ends where a tight rule
+    (1e-6) ends, to a small fraction of each metric's tolerance, in fewer steps."""
+    import jaxwater.fit as jf
+    from jaxwater.fit import _solve
+
+    tg = jf.target_from_dict(
+        {
+            "test": {"kind": "landing", "mass": 2.0, "duration": 3.0, "pool": [4.0, 4.0]},
+            "target": {"overshoot": 0.1, "settling_time": 1.0},
+            "free": {"spring": [5.0, 100.0], "damping": [0.5, 30.0]},
+        }
+    )
+    ours = jf.fit(tg, progress=False)
+    # The compiled solver is kept per spec, not per tolerance: drop it around the tight fit.
+    _solve._solver.cache_clear()
+    monkeypatch.setattr(_solve, "NM_RTOL", 1e-6)
+    monkeypatch.setattr(_solve, "NM_ATOL", 1e-6)
+    try:
+        tight = jf.fit(tg, progress=False)
+    finally:
+        _solve._solver.cache_clear()
+    assert ours.success and tight.success
+    for k in tg.metrics:
+        gap = abs(tg.error(k, ours.metrics[k]) - tg.error(k, tight.metrics[k]))
+        assert gap <= 0.05 * tg.tolerance(k), (k, ours.metrics[k], tight.metrics[k])
+    for k in tg.free:
+        assert ours.params[k] == pytest.approx(tight.params[k], rel=2e-3), k
+    assert ours.solver["nm_steps"] < tight.solver["nm_steps"]

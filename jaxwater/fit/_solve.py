@@ -205,9 +205,14 @@ def one_pass_jacobian(fn):
 # the two take the same steps on the test's small pool).
 LM_RTOL, LM_ATOL = 1e-3, 1e-4
 # NelderMead stops when its simplex spans less than atol + rtol |z| and its losses differ by
-# less than atol + rtol |loss|. At 1e-6 it chased round-off too: 100 steps without a stop on
-# the stormy look (3 parameters), 45 at 1e-5, every shipped look reached as before.
-NM_RTOL, NM_ATOL = 1e-5, 1e-5
+# less than atol + rtol |loss|. The loss is the sum of squared residuals in tolerances (a
+# metric is reached at 1), so 1e-3 resolves each metric to a few hundredths of its tolerance,
+# and 1e-3 in a logit z moves a parameter by under 0.1 %. Tighter rules polish what the check
+# cannot tell apart: from 1e-5 to 1e-3 the polish of bench_fit.py's metric target took 47
+# steps instead of 81, and every shipped look was still reached, its parameters within
+# 0.06 % of before (one measurement; tests/test_fit_lm.py holds the rule against a tight
+# one). At 1e-6 the polish ran 100 steps without a stop on the stormy look.
+NM_RTOL, NM_ATOL = 1e-3, 1e-3
 
 
 def levenberg_marquardt(rtol: float = LM_RTOL, atol: float = LM_ATOL) -> optx.LevenbergMarquardt:
@@ -239,7 +244,9 @@ def _solver(spec: _Spec, lm_steps: int, nm_steps: int):
         z1 = jnp.where(jnp.all(jnp.isfinite(sol.value)), sol.value, z0)
         out = {"lm_result": sol.result, "lm_steps": sol.stats["num_steps"]}
         if spec.mode == "metrics":
-
+            # Jitted: NelderMead evaluates it in several places (its start, each step, the
+            # shrink) and so does the choice below; each reuses one traced, lowered program.
+            @jax.jit
             def loss(z, a):
                 r = _metric_residuals(spec, exact_metrics, z, a)
                 v = jnp.sum(r * r)
