@@ -184,11 +184,15 @@ _CHILD = textwrap.dedent(
 )
 
 
+SECOND_PROCESSES = int(os.environ.get("JAXWATER_BENCH_PROCESSES", "5"))
+
+
 def bench_second_process():
-    """Start-to-first-fit of two fresh processes sharing one new persistent cache folder."""
+    """Start-to-first-fit of fresh processes sharing one new persistent cache folder: the
+    first fills it, the next `SECOND_PROCESSES` find it filled (their medians are reported)."""
     out = []
     with tempfile.TemporaryDirectory() as cache:
-        for _ in range(2):
+        for _ in range(1 + SECOND_PROCESSES):
             t0 = time.time()
             p = subprocess.run(
                 [sys.executable, "-c", _CHILD, cache, repr(t0)],
@@ -337,13 +341,24 @@ def main() -> None:
         "start-up cost of the first fit (s) | start to first fit (s) | reached | cache files |"
     )
     print("|---|---:|---:|---:|---:|---:|---|---:|")
-    for name, (imp, fs, tot, ok, n, warm) in zip(
-        ("first (empty cache)", "second (cache filled)"), procs
-    ):
+    later = procs[1:]
+
+    def med(i):
+        return statistics.median(p[i] for p in later)
+
+    rows = [("first (empty cache)", procs[0])]
+    rows.append(
+        (
+            f"later (cache filled), median of {len(later)}",
+            (med(0), med(1), med(2), all(p[3] for p in later), procs[-1][4], med(5)),
+        )
+    )
+    for name, (imp, fs, tot, ok, n, warm) in rows:
         print(
             f"| {name} | {imp:.2f} | {fs:.2f} | {warm:.2f} | {fs - warm:.2f} | {tot:.2f} | {ok} "
             f"| {n} |"
         )
+    print(f"\nFirst fit of each later process (s): {', '.join(f'{p[1]:.2f}' for p in later)}")
 
 
 if __name__ == "__main__":
