@@ -31,6 +31,7 @@ import numpy as np
 import optimistix as optx
 
 from .. import metrics as exact
+from .._mesh import float_dtype
 from ._closed_form import closed_form_start
 from ._curve_metrics import METRICS, exact_metrics, smooth_metrics
 from ._result import NEEDS_SETTLED, FitResult, checked_result
@@ -270,6 +271,15 @@ def _solver(spec: _Spec, lm_steps: int, nm_steps: int):
     return jax.jit(one)
 
 
+def _on_device(z, args):
+    """``z`` and the ``args`` dict as JAX arrays of the default float dtype, converted on the
+    host (a conversion on the device would be a small compiled program of its own)."""
+    ft = float_dtype()
+    return jnp.asarray(np.asarray(z, ft)), {
+        k: jnp.asarray(np.asarray(v, ft)) for k, v in args.items()
+    }
+
+
 def _halton(n: int, dim: int) -> np.ndarray:
     """n deterministic, evenly spread points in [0, 1)^dim (Halton sequence, bases 2, 3, 5, 7)."""
     out = np.zeros((n, dim))
@@ -317,10 +327,7 @@ def _spread(target: Target, n: int = 8) -> list[dict[str, float]]:
     lattice = np.stack(np.meshgrid(*[[0.001, 0.5, 0.999]] * m, indexing="ij"), -1)
     f = np.concatenate([0.02 + 0.96 * _halton(_SCAN, m), lattice.reshape(-1, m)])
     pts = lo * (hi / lo) ** f
-    ft = jnp.zeros(()).dtype
-    z = jnp.asarray(_z_of(pts, lo, hi), ft)
-    a = {k: jnp.asarray(v, ft) for k, v in args.items()}
-    losses = np.asarray(_scan_fn(_spec_of(target))(z, a))
+    losses = np.asarray(_scan_fn(_spec_of(target))(*_on_device(_z_of(pts, lo, hi), args)))
     order = np.argsort(np.nan_to_num(losses, nan=np.inf), kind="stable")[:n]
     return [{k: float(v) for k, v in zip(names, pts[i])} for i in order]
 
@@ -390,14 +397,12 @@ def _starts(target: Target, start) -> list[list[dict[str, float]]]:
 def _solve_rows(rows, lm_steps, nm_steps, bar) -> list[dict[str, Any]]:
     """Solve (target, start) rows, one after another; rows that share a spec share one
     compiled solver."""
-    ft = jnp.zeros(()).dtype
     outs = []
     for n, (tg, start) in enumerate(rows):
         bar.set_postfix_str(f"LM + NelderMead, start {n + 1} of {len(rows)}")
         args = _args_of(tg)
         z0 = _z_of([start[k] for k in tg.free_names], args["lo"], args["hi"], _START_MARGIN)
-        a = {k: jnp.asarray(v, ft) for k, v in args.items()}
-        outs.append(_solver(_spec_of(tg), lm_steps, nm_steps)(jnp.asarray(z0, ft), a))
+        outs.append(_solver(_spec_of(tg), lm_steps, nm_steps)(*_on_device(z0, args)))
     # Converted only now: JAX dispatches the solves without waiting for each.
     outs = [
         jax.tree_util.tree_map(np.asarray, o) | {"args": _args_of(tg)}
