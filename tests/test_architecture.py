@@ -33,7 +33,7 @@ ABOVE = {
 # fit's picture parts: looks given as frames and fitted against renders, and the atlas maps
 # with their rendered frames. They sit with the pictures (docs/architecture.md), and
 # `jaxwater.fit` loads them only when one of their names is used.
-FIT_PICTURES = ("fit/_frames.py", "fit/_look.py", "fit/_atlas_plot.py")
+FIT_PICTURES = ("fit/_frames.py", "fit/_fit_frames.py", "fit/_atlas_plot.py")
 
 
 def _top(module: Path) -> str:
@@ -86,7 +86,9 @@ def test_fit_loads_no_picture_part_until_one_is_used():
         tree = ast.parse(path.read_text(encoding="utf-8"))
         for node in tree.body:  # module level only
             if isinstance(node, ast.ImportFrom) and node.module:
-                assert node.module.lstrip(".") not in ("_frames", "_look", "_atlas_plot"), path
+                assert node.module.lstrip(".") not in ("_frames", "_fit_frames", "_atlas_plot"), (
+                    path
+                )
 
 
 def test_no_module_runs_the_numpy_oracle():

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxwater.fit import _cli, _frames, _look, load_target, target_from_dict
+from jaxwater.fit import _cli, _fit_frames, _frames, load_target, target_from_dict
 from jaxwater.render import Camera, save_gif, save_mp4, save_png
 
 pytestmark = pytest.mark.gl
@@ -108,7 +108,7 @@ def damaged(folder):
     bad = frames[LATE:].astype(float) * 0.9 + rng.normal(0.0, 4.0, frames[LATE:].shape)
     path = save_mp4(folder / "damaged.mp4", list(np.clip(bad, 0, 255).astype(np.uint8)), FPS, 5)
     tg = _target(path, fps=FPS, max_late=4)
-    return tg, _look.fit_frames(tg, progress=False)
+    return tg, _fit_frames.fit_frames(tg, progress=False)
 
 
 def test_mp4_noise_darker_and_late_clip_recovers_within_10_percent(damaged):
@@ -122,10 +122,10 @@ def test_mp4_noise_darker_and_late_clip_recovers_within_10_percent(damaged):
 def test_a_failed_fit_never_overwrites_a_result(damaged, tmp_path):
     _, r = damaged
     out = tmp_path / "look.json"
-    assert _look.save_frame_result(r, out) == out
+    assert _fit_frames.save_frame_result(r, out) == out
     before = out.read_text()
     failed = dataclasses.replace(r, success=False)
-    written = _look.save_frame_result(failed, out)
+    written = _fit_frames.save_frame_result(failed, out)
     assert written.name == "look.failed.json" and out.read_text() == before
 
 
@@ -139,7 +139,7 @@ def picture(folder):
 def test_picture_pins_spring_and_reports_damping_unidentified(picture):
     tg = _target(picture, time=6.0)
     assert tg.picture
-    r = _look.fit_frames(tg, progress=False)
+    r = _fit_frames.fit_frames(tg, progress=False)
     assert _close(r.params["spring"], 30.0, 0.05), r.params
     assert r.identified["spring"] and not r.identified["damping"]
     lo, hi = r.ranges["damping"]
@@ -219,9 +219,9 @@ def test_a_player_path_is_part_of_the_scene_script(folder):
     look = _frames.LookRenderer(tg)
     frames, _ = look.render(np.array([[20.0, 5.0, 1.0]]))
     look.close()
-    assert _look.look_distance(tg.frames, frames[0], tg.max_late) == (0.0, 0)
+    assert _fit_frames.look_distance(tg.frames, frames[0], tg.max_late) == (0.0, 0)
     still = dataclasses.replace(tg, move=())  # the same clip without the player's path
     look = _frames.LookRenderer(still)
     frames, _ = look.render(np.array([[20.0, 5.0, 1.0]]))
     look.close()
-    assert _look.look_distance(tg.frames, frames[0], tg.max_late)[0] > 1e-3
+    assert _fit_frames.look_distance(tg.frames, frames[0], tg.max_late)[0] > 1e-3

@@ -8,7 +8,7 @@ the shell. See ``fitting/README.md``.
 One concept per module: ``_settling`` (the scripted tests and their probe curve),
 ``_curve_metrics`` (metrics of a curve in JAX, exact and smooth), ``_targets`` (target looks
 from TOML), ``_frames`` (looks given as frames: a clip or a picture of the pool, and
-`save_look` to make one), ``_look`` (`fit_frames`: spring and damping from frames),
+`save_look` to make one), ``_fit_frames`` (`fit_frames`: spring and damping from frames),
 ``_closed_form`` (the start), ``_solve`` (the optimistix solve), ``_result``
 (`FitResult`, its table and JSON), ``_looks`` (where the shipped looks are), ``_plot``,
 ``_cache`` (JAX's persistent compilation cache), ``_sweep`` (look atlases: `sweep` over a
@@ -29,7 +29,7 @@ _MODULES = {
     "_closed_form": ("closed_form_metrics", "closed_form_start", "discrete_from_poles", "poles"),
     "_curve_metrics": ("METRICS", "exact_metrics", "smooth_metrics"),
     "_frames": ("FrameTarget", "read_clip", "render_look", "save_look"),
-    "_look": ("FrameFitResult", "fit_frames", "save_frame_result"),
+    "_fit_frames": ("FrameFitResult", "fit_frames", "save_frame_result"),
     "_looks": ("looks_folder",),
     "_plot": ("landscape", "plot_curve", "plot_landscape", "plot_result"),
     "_result": ("FitResult", "save_result"),
@@ -52,8 +52,8 @@ if TYPE_CHECKING:  # static tools see the real names (re-exported through __all_
     from ._cache import enable_compilation_cache  # noqa: F401
     from ._closed_form import closed_form_metrics, closed_form_start, discrete_from_poles, poles  # noqa: F401
     from ._curve_metrics import METRICS, exact_metrics, smooth_metrics  # noqa: F401
+    from ._fit_frames import FrameFitResult, fit_frames, save_frame_result  # noqa: F401
     from ._frames import FrameTarget, read_clip, render_look, save_look  # noqa: F401
-    from ._look import FrameFitResult, fit_frames, save_frame_result  # noqa: F401
     from ._looks import looks_folder  # noqa: F401
     from ._plot import landscape, plot_curve, plot_landscape, plot_result  # noqa: F401
     from ._result import FitResult, save_result  # noqa: F401

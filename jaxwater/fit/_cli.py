@@ -134,7 +134,7 @@ def _main_frames(args, targets) -> int:
     """Fit each target (frame targets by `fit_frames`); write the JSON, and for a frame
     target its montage and per-frame SSIM plot (all atomic; a failed fit writes
     R.failed.json and no pictures over a previous result's)."""
-    from . import _look, _result, _solve
+    from . import _fit_frames, _result, _solve
     from ._frames import FrameTarget
 
     failed = 0
@@ -145,8 +145,8 @@ def _main_frames(args, targets) -> int:
             written = _result.save_result(r, out)
             print(r.table())
         else:
-            r = _look.fit_frames(tg, progress=not args.quiet)
-            written = _look.save_frame_result(r, out)
+            r = _fit_frames.fit_frames(tg, progress=not args.quiet)
+            written = _fit_frames.save_frame_result(r, out)
             print(r.table())
             tag = "" if r.success else ".failed"
             montage = out.with_name(f"{out.stem}{tag}.montage.png")

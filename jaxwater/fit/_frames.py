@@ -6,7 +6,7 @@ scene script that made it (``[test]``: a body of ``mass`` dropped at the pool ce
 `jaxwater.scene.paper_pool`, optionally the player moved along ``move`` segments) and the
 camera (a preset name, or eye / target / fov). `LookRenderer` rolls out a batch of
 candidate parameters with `jaxwater.scene.step` (vmapped) and draws their frames with the
-real renderer (`jaxwater.render.Renderer`); the fit itself is in ``_look``.
+real renderer (`jaxwater.render.Renderer`); the fit itself is in ``_fit_frames``.
 
 Every bad input raises ValueError (or FileNotFoundError) naming the file, the key and, where
 the file has one, the line. The format is documented in ``fitting/README.md``.
