@@ -23,6 +23,7 @@ __all__ = [
     "face_normals",
     "flipped_triangles",
     "float_dtype",
+    "floats_on_device",
     "grid_mesh",
     "grid_shape",
     "surface_at",
@@ -33,6 +34,13 @@ __all__ = [
 def float_dtype():
     """The default float dtype: float32, or float64 when ``jax_enable_x64`` is on."""
     return jax.dtypes.canonicalize_dtype(jnp.float64)
+
+
+def floats_on_device(x) -> jax.Array:
+    """``x`` (numbers, a list or a NumPy array) as a JAX array of `float_dtype`, converted on
+    the host and placed with `jax.device_put`: ``jnp.asarray`` of a NumPy array runs a small
+    compiled program per shape and dtype, which a new process must trace, lower and load."""
+    return jax.device_put(np.asarray(x, float_dtype()))
 
 
 class Mesh(eqx.Module):

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from .._mesh import Mesh, float_dtype, grid_mesh, surface_at
+from .._mesh import Mesh, floats_on_device, grid_mesh, surface_at
 from .._water import (
     Pushes,
     WaterParams,
@@ -405,7 +405,7 @@ def probe_curve_np(test: SettlingTest, params: WaterParams) -> tuple[np.ndarray,
     p4 = [float(np.asarray(v)) for v in leaves]
     _check_params_concrete(*p4)
     n_steps = test.n_steps(p4[3])
-    t, y, keep = map(np.asarray, _probe_fn(test, n_steps)(jnp.asarray(p4, float_dtype())))
+    t, y, keep = map(np.asarray, _probe_fn(test, n_steps)(floats_on_device(p4)))
     return t[keep].astype(float), y[keep].astype(float)
 
 

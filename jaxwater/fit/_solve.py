@@ -31,7 +31,7 @@ import numpy as np
 import optimistix as optx
 
 from .. import metrics as exact
-from .._mesh import float_dtype
+from .._mesh import floats_on_device
 from ._closed_form import closed_form_start
 from ._curve_metrics import METRICS, exact_metrics, smooth_metrics
 from ._result import NEEDS_SETTLED, FitResult, checked_result
@@ -272,12 +272,8 @@ def _solver(spec: _Spec, lm_steps: int, nm_steps: int):
 
 
 def _on_device(z, args):
-    """``z`` and the ``args`` dict as JAX arrays of the default float dtype, converted on the
-    host (a conversion on the device would be a small compiled program of its own)."""
-    ft = float_dtype()
-    return jnp.asarray(np.asarray(z, ft)), {
-        k: jnp.asarray(np.asarray(v, ft)) for k, v in args.items()
-    }
+    """``z`` and the ``args`` dict as JAX arrays of the default float dtype (`floats_on_device`)."""
+    return floats_on_device(z), {k: floats_on_device(v) for k, v in args.items()}
 
 
 def _halton(n: int, dim: int) -> np.ndarray:
