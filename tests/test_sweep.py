@@ -157,7 +157,11 @@ _SCRIPT = textwrap.dedent(
 
 def _env(devices: int) -> dict:
     env = dict(os.environ)
-    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    # Keep the caller's XLA flags (make test's run with --xla_cpu_max_isa=SSE4_2, say): the
+    # child must compile for the same processor features as this process, or its atlas
+    # differs from this one in the last bits (a chaotic point then in the first digits).
+    flags = os.environ.get("XLA_FLAGS", "")
+    env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={devices}".strip()
     env["JAX_PLATFORMS"] = "cpu"
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     return env
@@ -313,3 +317,35 @@ def test_a_fit_starts_from_the_atlas_nearest_point():
     assert near.start == {k: v for k, v in atlas.nearest(want).items() if k in tg.free}
     with pytest.raises(FileNotFoundError, match="atlas file"):
         target_from_dict({**spec, "start": {"atlas": "missing.nc"}}, path=ROOT / "x.toml")
+
+
+@pytest.mark.stored
+def test_the_shipped_atlas_is_what_this_processor_computes():
+    """An 8 x 8 sub-grid of the shipped atlas (every 9th spring and damping, both corners),
+    swept again here, agrees with the stored one as the physics allows on any processor.
+
+    The atlas was computed on one machine; XLA's code for another differs in the last bits,
+    and the paper preset's face-normal push breaks the dent's symmetry in a way those bits
+    choose. Measured over the whole atlas, AVX-512 against SSE4.2: the median point agrees
+    to 1e-7, one in five differs by more than 1e-4, the sag by up to 1.7 % where F_w <
+    spring (1.1 % on this sub-grid); "never settles" agrees at 99.5 % of the points, "flips"
+    at 99 %. So: the median tightly, the rest by what is stable."""
+    spec = _sweep.load_sweep(ROOT / "fitting" / "atlases" / "paper_pool.toml")
+    shipped = load_atlas(ROOT / "fitting" / "atlases" / "paper_pool.nc")
+    pick = slice(None, None, 9)
+    grid = {k: [float(v) for v in shipped.axes[k][pick]] for k in ("spring", "damping")}
+    fresh = sweep(spec.test, grid, fixed=spec.fixed, chunk=64, progress=False)
+    old = {k: v[pick, pick] for k, v in shipped.data.items()}
+    assert fresh.shape == old["sag"].shape == (8, 8)
+    spring = np.asarray(grid["spring"])[:, None] * np.ones((8, 8))
+    weight = 9.81 * spec.test.mass  # F_w of the test's body (Eq. 2)
+    shallow = (spring > weight) & (old["max_flipped"] == 0)
+    for k in ("sag", "peak"):
+        rel = np.abs(fresh.data[k] - old[k]) / np.abs(old[k])
+        assert np.median(rel) < 1e-5, k
+        assert np.max(rel[shallow]) < 0.03, k
+    assert np.array_equal(fresh.data["stable"], old["stable"])
+    assert np.mean(fresh.data["never_settles"] == old["never_settles"]) >= 0.9
+    flips = fresh.data["max_flipped"] > 0
+    assert np.mean(flips == (old["max_flipped"] > 0)) >= 0.9
+    assert flips.any() and np.all(spring[flips] < weight)
