@@ -29,8 +29,11 @@ carry turns sideways, and from F_w ~ 2 F_s (the large body's 19.6 N per ray at s
 What the paper saw at spring 10 ("inverts itself ... an agitated or stormy sea") is, on the
 faithful rule, a stormy surface without inversion: with the large body the surface is about
 6 times rougher than at spring 20 (RMS discrete Laplacian of the heights), its slopes reach
-70 degrees, the body bobs by 0.4 units over the last 2 s and never settles; no triangle
-flips. Triangles flip only softer: at spring 5 with the large body. `inversion_study` runs
+70 degrees, the body bobs by 0.4 units over the last 2 s and is not at rest when the run
+ends; no triangle flips. (That run is chaotic: its late seconds follow the last bits of
+rounding, which differ between processors, so whether the depth under the body ends inside
+the 2 % settling band is not a property of the physics: never here, from 6.3 s of the 9.1 s
+with XLA's SSE4.2 code.) Triangles flip only softer: at spring 5 with the large body. `inversion_study` runs
 every mechanism of the Unity project that could invert the mesh (face vs interpolated
 normals, the deformer and the player's forces at 300 fps, the impact push once or every time,
 pushes while airborne, bodies falling through); none flips a triangle at spring 10, so the

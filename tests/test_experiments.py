@@ -73,14 +73,22 @@ def test_rule_predictions(results):
 def test_spring_10_is_a_stormy_sea_without_inversion(results):
     """The experiments docstring's claims: at spring 10 the large body's water is several
     times rougher than at spring 20 (measured 5.9x), slopes past 60 degrees, the body bobs
-    (0.43 over the last 2 s against 0.03 at spring 20) and never settles; no triangle flips
-    in any of the six."""
+    (0.43 over the last 2 s against 0.04 at spring 20) and is not at rest when the run ends;
+    no triangle flips in any of the six.
+
+    The stormy run is chaotic: its late measures follow the last bits of rounding, which differ
+    between processors. Whether the depth under the body happens to end inside the 2 % band
+    is one of them (never, here with AVX-512 or AVX2; from 6.34 s of the 9.1 s with
+    ``--xla_cpu_max_isa=SSE4_2``), so the test holds what is stable: the bob, ten times the
+    spring 20 one on every processor tried (0.428-0.445 against 0.043)."""
     by = {r.name: r for r in results}
     big, mid = by["spring10_large"].metrics, by["spring20_large"].metrics
     assert big["roughness"] > 4.0 * mid["roughness"]
     assert big["steepest_slope"] > 60.0
     assert big["bob"] > 0.2 > 0.1 > mid["bob"]
-    assert math.isnan(big["settling_time"])
+    assert big["bob"] > 5.0 * mid["bob"]
+    # not settled early, whatever the processor: still outside the band after 6 s
+    assert not big["settling_time"] < 6.0
     assert all(r.metrics["max_flipped"] == 0 for r in results)
 
 
@@ -91,8 +99,18 @@ def test_triangles_flip_only_softer_than_the_paper():
     assert r.spring == 5.0
 
 
+@pytest.mark.stored
 def test_the_shipped_study_is_what_the_code_gives(results):
-    """The paper-preset rows of the shipped study equal this run's six experiments."""
+    """The paper-preset rows of the shipped study (stored on one machine) agree with this
+    run's six experiments, on any processor.
+
+    What is compared, and why: the flipped triangles exactly; the surface measures over the
+    whole run (roughness and steepest slope, maxima reached in the first seconds) to 1e-3,
+    except in the stormy run, which is chaotic (rounding decides its late seconds: 1.5 % on
+    roughness between AVX-512 and SSE4_2) and is compared to 5 %; the bob (the range of the
+    body's height over the last 2 s) by what it says, resting (< 0.1) or bobbing (> 0.2):
+    its value follows how the body rolled, which rounding decides (0.0185 against 0.0157 for
+    the small body at spring 20)."""
     rows = {
         (r["spring"], r["body"]): r
         for r in E.stored_study()
@@ -101,9 +119,12 @@ def test_the_shipped_study_is_what_the_code_gives(results):
     assert len(E.stored_study()) == len(E.MECHANISMS) * len(E.STUDY_SPRINGS) * 2
     for r in results:
         row = rows[(r.spring, r.body)]
+        stormy = row["bob"] > 0.2
+        rel = 0.05 if stormy else 1e-3
         assert row["max_flipped"] == r.metrics["max_flipped"]
-        assert row["roughness"] == pytest.approx(r.metrics["roughness"], rel=1e-3)
-        assert row["bob"] == pytest.approx(r.metrics["bob"], rel=1e-3, abs=1e-4)
+        assert row["roughness"] == pytest.approx(r.metrics["roughness"], rel=rel)
+        assert row["steepest_slope"] == pytest.approx(r.metrics["steepest_slope"], rel=rel)
+        assert (r.metrics["bob"] > 0.2) if stormy else (row["bob"] < 0.1 > r.metrics["bob"])
     # no mechanism flips a triangle at spring 10 (the study's finding)
     assert all(r["max_flipped"] == 0 for r in E.stored_study() if r["spring"] == 10.0)
 
