@@ -205,20 +205,31 @@ def test_the_pushes_are_the_exact_ray_casts(x64):
 # ----------------------------------------------------------------------------- resting sag
 
 
-def resting(mass, spring, push_normal="face", steps=600):
+def resting(mass, spring, push_normal="face", steps=600, last=50):
+    """(sag, cos, moved) of a body left on flat water: the deepest vertex's depth and the
+    y of the face normal the body's ray hits, each the mean over the ``last`` steps (1 s),
+    and the range of the body's position over them.
+
+    Means, not the last step's values: the body still wobbles on its contacts by ~0.01, and
+    in a deep dent its ray passes from one tilted face to its neighbour as it does, so the
+    face normal at one instant is decided by the last bits of rounding (measured, the body
+    left at m = 1.5, spring 10: 0.863 with AVX-512 against 0.929 with SSE4_2 at the last
+    step)."""
     body = B.sphere(mass, 0.5, (0.0, 0.51, 0.0))
     scene = flat_scene(
         [body], spring=spring, push_normal=push_normal, waves=jw.Waves([0.0], [1.0], [1.0], [1.0])
     )
-    final, traj = S.simulate(scene, S.Controls.idle(steps), record="bodies")
-    x, y, z = np.asarray(final.bodies.position[0], dtype=float)
-    surf = scene.mesh.rest + final.water.displacement
-    hit = raycast_down(
-        scene.mesh, surf, jnp.asarray([x]), jnp.asarray([z]), jnp.asarray([y]), window=3
-    )
-    sag = -float(np.min(np.asarray(final.water.displacement[:, 1])))
-    moved = np.ptp(np.asarray(traj[0].position[-50:, 0]), axis=0)
-    return sag, float(hit.normal[0, 1]), moved
+
+    def probe(scene, state):
+        p = state.bodies.position[0]
+        surf = scene.mesh.rest + state.water.displacement
+        hit = raycast_down(scene.mesh, surf, p[0:1], p[2:3], p[1:2], window=3)
+        deepest = -jnp.min(state.water.displacement[:, 1])
+        return jnp.concatenate([jnp.stack([deepest, hit.normal[0, 1]]), p])
+
+    _, rec = S.simulate(scene, S.Controls.idle(steps), record=probe)
+    rec = np.asarray(rec, dtype=float)[-last:]
+    return float(rec[:, 0].mean()), float(rec[:, 1].mean()), np.ptp(rec[:, 2:], axis=0)
 
 
 @pytest.mark.parametrize(
@@ -240,12 +251,13 @@ def test_deeper_dents_sag_less_by_the_tilt_of_the_hit_face(mass, spring):
     """Beyond F_w / spring ~ 0.7 the closed form ends, and why: Unity pushes along the hit
     triangle's *face* normal. In a deep, narrow dent the triangle under the body tilts by
     theta, so the vertex under it gets F_w / (1 + offset^2) along the tilted normal and sinks
-    by F_w cos(theta) / (spring (1 + offset^2)): measured within 2.5 % for F_w / spring of
-    0.98, 1.23 and 1.47, the body at rest."""
+    by F_w cos(theta) / (spring (1 + offset^2)): measured within 0.4 % for F_w / spring of
+    0.98, 1.23 and 1.47, the body at rest (means over its last second, with AVX-512 and with
+    SSE4_2; 1 % is asked)."""
     sag, cos, moved = resting(mass, spring)
     closed = mass * G / (spring * 2.0)
     assert sag < closed * 0.98  # the plain closed form no longer holds
-    assert sag == pytest.approx(closed * cos, rel=0.025)
+    assert sag == pytest.approx(closed * cos, rel=0.01)
     assert moved[1] < 1e-2 and max(moved[0], moved[2]) < 2e-2  # at rest
 
 
@@ -255,8 +267,8 @@ def test_past_f_over_spring_two_the_resting_state_ends(mass):
     2.94) no resting state follows either form: the dent is as deep as the body is wide, the
     faces under it tilt more as it deepens, and the vertical share of the push falls as fast
     as the weight grows. The sag saturates near 0.6 whatever the mass (0.98 and more by the
-    linear rule; measured 0.58 to 0.65 for m = 2 to 3) and misses even the tilted form by more
-    than 3 %. So m = 2 at spring 10 does not rest at the closed form: it sits 0.58 deep."""
+    linear rule; measured 0.60 to 0.64 for m = 2 to 3) and misses even the tilted form by more
+    than 3 %. So m = 2 at spring 10 does not rest at the closed form: it sits 0.64 deep."""
     sag, cos, _ = resting(mass, 10.0)
     closed = mass * G / 20.0
     assert sag < 0.7
