@@ -28,6 +28,7 @@ CAM_TOML = {"eye": [0.0, 5.0, -8.0], "target": [0.0, -0.5, 0.0], "fov": 35.0}
 BOX = {"spring": [5.0, 100.0], "damping": [0.5, 30.0]}
 FPS, SECONDS = 5.0, 2.0
 LATE = 3  # frames the damaged clip starts late
+PICTURE_S = 12.0  # the picture's moment (see the fixture `picture`)
 
 
 def _raw(frames, **target):
@@ -131,13 +132,20 @@ def test_a_failed_fit_never_overwrites_a_result(damaged, tmp_path):
 
 @pytest.fixture(scope="module")
 def picture(folder):
-    """One PNG of the resting dent of spring 30, damping 5, after 6 s."""
-    f = _frames.render_look(30.0, 5.0, seconds=6.0, picture=True, camera=CAM, size=SIZE)
+    """One PNG of the resting dent of spring 30, damping 5, after 12 s.
+
+    Not 6 s: then the heavily damped corner of the box (damping ~28, an overdamped dent that
+    creeps to its depth at ~spring / damping per second) is not at rest yet, a softer spring
+    there makes the same dent at that moment, and which of the two valleys the search ends in
+    was decided by rounding: spring 29.3, damping unidentified with AVX-512 and AVX2, but
+    27.7 with damping "identified" at 27.7 with SSE4_2. At 12 s every damping of the box down
+    to ~1.4 has settled, as the test's premise needs: 30.9 (AVX-512, AVX2), 30.4 (SSE4_2)."""
+    f = _frames.render_look(30.0, 5.0, seconds=PICTURE_S, picture=True, camera=CAM, size=SIZE)
     return save_png(folder / "dent.png", f[0])
 
 
 def test_picture_pins_spring_and_reports_damping_unidentified(picture):
-    tg = _target(picture, time=6.0)
+    tg = _target(picture, time=PICTURE_S)
     assert tg.picture
     r = _fit_frames.fit_frames(tg, progress=False)
     assert _close(r.params["spring"], 30.0, 0.05), r.params
@@ -151,11 +159,11 @@ def test_picture_pins_spring_and_reports_damping_unidentified(picture):
 # ---- bad input: each error names its key --------------------------------------------------
 def test_wrong_size(picture):
     with pytest.raises(ValueError, match=r"\[target\] frames.*160 x 90.*size is 320 x 180"):
-        _target(picture, time=6.0, size=[320, 180])
+        _target(picture, time=PICTURE_S, size=[320, 180])
     small = picture.with_name("tiny.png")
     save_png(small, np.zeros((20, 30, 3), np.uint8))
     with pytest.raises(ValueError, match=r"\[target\] frames.*30 x 20 pixels"):
-        _target(small, time=6.0)
+        _target(small, time=PICTURE_S)
 
 
 def test_too_few_frames(tmp_path):
@@ -176,7 +184,7 @@ def test_unreadable_and_missing_files(tmp_path):
 
 def test_a_camera_that_sees_no_water(picture):
     away = {"eye": [0.0, 5.0, -8.0], "target": [0.0, 5.0, -20.0], "fov": 30.0}
-    raw = _raw(picture, time=6.0)
+    raw = _raw(picture, time=PICTURE_S)
     raw["target"]["camera"] = away
     with pytest.raises(ValueError, match=r"\[target\] camera.*sees no water"):
         _target(picture, raw)

@@ -30,7 +30,9 @@ What was measured (``tests/test_fit_frames.py``, ``benchmarks/bench_fit_frames.p
 figures in ``fitting/README.md``; 160 x 90 frames, 2 s at 5 fps): spring 10, damping 1.5 from
 exact frames within 5 %; spring 50, damping 10 from an MP4 (quality 5) of frames 10 % darker
 with noise, 3 frames late, within 10 % with the late start found; a picture of the resting
-dent of spring 30 gives spring within 5 % and damping unidentified. While developing, the
+dent of spring 30 after 12 s gives spring within 5 % and damping unidentified (after 6 s the
+box's overdamped corner is still creeping, and a softer spring there fitted the picture as
+well: spring 27.7 with SSE4.2's rounding). While developing, the
 same damage on spring 10, damping 1.5 and on spring 25, damping 4 (10 fps) came back within
 4 %; a 1.3 s clip of spring 10, damping 1.5 (half a bounce) once came back as 7.7, 2.1
 from a coarser first grid. The benchmark's 2 s clip at 320 x 180 came back within 0.3 %.
