@@ -31,8 +31,19 @@ lint: $(STAMP)
 # Two workers (pytest-xdist): the suite waits on subprocesses, browsers and windows much of
 # the time, so two share the cores well (the whole suite: 13 min on 2 cores, measured).
 TEST_WORKERS ?= 2
+# Then the tests marked `stored` (they compare a result stored in the repository, computed on
+# one machine, with a fresh run) again with XLA's CPU code for other processors: XLA compiles
+# for the processor it runs on (vector width, fused multiply-add), so these runs exercise here
+# the rounding another machine has (README, "Across machines"). x86-64 only (the ISA names
+# are x86's); STORED_ISAS= skips them.
+STORED_ISAS ?= $(if $(filter x86_64,$(shell uname -m)),AVX2 SSE4_2)
 test: $(STAMP) sysdeps lint
 	$(BIN)/python -m pytest -n $(TEST_WORKERS)
+	@for isa in $(STORED_ISAS); do \
+	  echo "make test: the stored-result tests again with XLA_FLAGS=--xla_cpu_max_isa=$$isa"; \
+	  XLA_FLAGS="$${XLA_FLAGS:-} --xla_cpu_max_isa=$$isa" \
+	    $(BIN)/python -m pytest -n $(TEST_WORKERS) -m stored || exit 1; \
+	done
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab tutorials $(if $(filter 0,$(shell id -u)),--allow-root)

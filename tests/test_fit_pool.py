@@ -69,6 +69,7 @@ def test_pool_kind_is_the_paper_pool_scene():
     assert max(y) > 0.3  # the ball fell in and dented the water
 
 
+@pytest.mark.stored
 @pytest.mark.parametrize("look", ["pool_ball"])
 def test_pool_look_reproduces_its_metrics_in_paper_pool(look):
     # The shipped pool look's fitted parameters, run in `scene.paper_pool` (the scene users
@@ -95,6 +96,7 @@ def test_pool_look_reproduces_its_metrics_in_paper_pool(look):
         assert got[k] == pytest.approx(rec["metrics"][k], abs=0.2 * tg.tolerance(k)), k
 
 
+@pytest.mark.stored
 @pytest.mark.slow
 def test_pool_look_refits_through_the_cli_to_its_stored_result(tmp_path, capsys):
     # `jaxwater fit` on a copy of the pool look, started from its stored parameters: one

@@ -81,6 +81,7 @@ def test_metric_targets_are_reached_on_a_fresh_rollout(metric_fits, name):
         assert lo < r.params[k] < hi
 
 
+@pytest.mark.stored
 def test_fit_from_a_start_on_a_bound_reaches_the_look():
     # Notebook 06's "fit from here" with the damping slider at its minimum (the box's lower
     # bound) and spring 15: that start swings past the duration. It used to end stuck at the
@@ -179,6 +180,7 @@ def test_curve_is_recovered_within_1_percent_from_far_starts(noisy_curve, tmp_pa
     assert max(sp) - min(sp) < 1e-3 * truth["spring"]
 
 
+@pytest.mark.stored
 def test_shipped_looks_refit_to_their_stored_results(tmp_path, capsys):
     # Through the CLI, on copies: each look starts from its stored parameters ([start]) and
     # must stay there, reached; the CLI writes each result beside its copy.
@@ -262,6 +264,7 @@ def test_plot_result_figure_for_notebooks(metric_fits, tmp_path):
     assert math.isfinite(r.residual)
 
 
+@pytest.mark.stored
 def test_stormy_needs_its_start():
     # fitting/README.md and stormy.toml say: the deep stormy look is not reached from the
     # default start, and is reached from the [start] it ships with.

@@ -43,6 +43,9 @@ def _load(name):
 
 
 # ---- reference images -----------------------------------------------------------------------
+# The golden images are drawn from stored arrays (the physics is not re-run), so what they
+# compare is the renderer (Mesa's llvmpipe) alone: SSIM >= 0.995, on any processor.
+@pytest.mark.stored
 @pytest.mark.parametrize("camera", ["three_quarter", "top"])
 def test_matches_reference_image(renderer, camera):
     ref = _load(f"pool_spring20_{camera}.png")
@@ -53,6 +56,7 @@ def test_matches_reference_image(renderer, camera):
     assert s >= 0.995
 
 
+@pytest.mark.stored
 def test_spring_change_lowers_ssim(renderer):
     ref = _load("pool_spring20_three_quarter.png")
     same = compare.ssim(_frame(renderer), ref)

@@ -105,7 +105,17 @@ def _save_images(nb, out: Path, stem: str) -> list[Path]:
     return saved
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+# Notebooks that compare a result stored in the repository with a fresh run (05: the
+# inversion study's paper rows; 06: the shipped looks' JSON; 10: the shipped atlas): run again
+# under other processors' rounding by make test (the `stored` marker).
+STORED = {"05_six_experiments", "06_fitting_a_look", "10_atlas"}
+_EXECUTE = [
+    pytest.param(p, id=p.stem, marks=[pytest.mark.stored] if p.stem in STORED else [])
+    for p in NOTEBOOKS
+]
+
+
+@pytest.mark.parametrize("path", _EXECUTE)
 def test_notebook_executes(path, tmp_path, monkeypatch):
     """Run every cell in a fresh python3 kernel; a cell error raises CellExecutionError."""
     from nbclient import NotebookClient
@@ -148,3 +158,7 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
     # A notebook writes its files into a temporary folder, never into tutorials/.
     after = {p.name for p in TUTORIALS.iterdir()}
     assert after <= before | {".ipynb_checkpoints"}, f"{path.name} wrote {sorted(after - before)}"
+
+
+def test_the_stored_notebooks_exist():
+    assert STORED <= {p.stem for p in NOTEBOOKS}
