@@ -36,6 +36,7 @@ __all__ = [
     "check_memory",
     "env_flag",
     "first_nonfinite",
+    "flag_word",
     "format_bytes",
     "in_dtype",
 ]
@@ -52,17 +53,28 @@ _ON = ("1", "true", "yes", "on")
 _OFF = ("0", "false", "no", "off")
 
 
+def flag_word(raw: str) -> bool | None:
+    """True for an on word (1, true, yes, on), False for an off word (0, false, no, off), in
+    any case and with spaces around; None for anything else. The one parser of on/off words
+    (`env_flag`, and ``JAXWATER_CACHE`` in `jaxwater.fit._cache`)."""
+    raw = raw.strip().lower()
+    if raw in _ON:
+        return True
+    if raw in _OFF:
+        return False
+    return None
+
+
 def env_flag(name: str, default: bool) -> bool:
     """The on/off environment variable ``name``: 1/0, true/false, yes/no or on/off (any
     case); unset or empty gives ``default``, anything else is refused by name."""
     raw = os.environ.get(name, "").strip().lower()
     if not raw:
         return default
-    if raw in _ON:
-        return True
-    if raw in _OFF:
-        return False
-    raise ValueError(f"{name} must be one of 1/0, true/false, yes/no, on/off; got {raw!r}")
+    flag = flag_word(raw)
+    if flag is None:
+        raise ValueError(f"{name} must be one of 1/0, true/false, yes/no, on/off; got {raw!r}")
+    return flag
 
 
 class NonFiniteError(ValueError):
