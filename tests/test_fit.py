@@ -2,12 +2,14 @@
 `jaxwater.metrics`, surrogates), the closed-form discrete start, and bad input.
 
 The solves (curve recovery, metric targets, unreachable targets, shipped looks) are in
-test_fit_solve.py.
+test_fit_solve.py. Also JAX's compilation cache as jaxwater sets it up (`jaxwater.fit._cache`):
+the JAXWATER_CACHE switch, the folder's mode, and what damaged entries do.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -407,6 +409,219 @@ def test_one_cache_folder_for_play_and_fit(tmp_path, monkeypatch, cache_restored
     assert jax.config.jax_compilation_cache_dir is None
     # an explicit path is the caller's choice, off or not
     assert _cache.enable_compilation_cache(tmp_path / "x") == tmp_path / "x"
+
+
+@pytest.fixture
+def cache_env(monkeypatch, tmp_path, cache_restored):
+    """No cache set up, no JAXWATER_CACHE(_DIR), the working directory an empty tmp_path, the
+    default folder under tmp_path/xdg, and jaxwater's once-per-folder warnings forgotten."""
+    from jaxwater.fit import _cache
+
+    for name in ("JAX_COMPILATION_CACHE_DIR", "JAXWATER_CACHE", "JAXWATER_CACHE_DIR"):
+        monkeypatch.delenv(name, raising=False)
+    jax.config.update("jax_compilation_cache_dir", None)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    monkeypatch.setattr(_cache, "_warned", set())
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    return work
+
+
+@pytest.mark.parametrize("word", ["0", "false", "no", "off", "OFF", "False", " No "])
+def test_cache_off_words_turn_it_off_and_make_no_folder(cache_env, monkeypatch, capsys, word):
+    from jaxwater.fit import _cache
+
+    monkeypatch.setenv("JAXWATER_CACHE", word)
+    assert _cache.cache_disabled()
+    assert _cache.enable_compilation_cache() is None
+    assert jax.config.jax_compilation_cache_dir is None
+    assert list(cache_env.iterdir()) == []  # no folder named "0", "false", ... here
+    assert not (cache_env.parent / "xdg").exists()  # nor the default one
+    assert capsys.readouterr().err == ""
+    # the older name takes the same words when JAXWATER_CACHE is unset
+    monkeypatch.delenv("JAXWATER_CACHE")
+    monkeypatch.setenv("JAXWATER_CACHE_DIR", word)
+    assert _cache.enable_compilation_cache() is None
+    assert list(cache_env.iterdir()) == []
+
+
+@pytest.mark.parametrize("word", ["1", "true", "yes", "on", "ON", "True", " Yes "])
+def test_cache_on_words_give_the_default_folder(cache_env, monkeypatch, word):
+    from jaxwater.fit import _cache
+
+    default = cache_env.parent / "xdg" / "jaxwater" / "jax"
+    monkeypatch.setenv("JAXWATER_CACHE", word)
+    assert not _cache.cache_disabled()
+    assert _cache.default_cache_dir() == default
+    assert _cache.enable_compilation_cache() == default
+    assert jax.config.jax_compilation_cache_dir == str(default)
+    assert list(cache_env.iterdir()) == []  # no folder named "1", "true", ... here
+
+
+def test_cache_words_are_the_smoke_words(cache_env, monkeypatch):
+    """One parser: JAXWATER_CACHE reads exactly the words that env_flag (JAXWATER_SMOKE) reads."""
+    from jaxwater import _checks
+    from jaxwater.fit import _cache
+
+    for word in (*_checks._ON, *_checks._OFF):
+        for spelt in (word, word.upper(), word.title()):
+            monkeypatch.setenv("JAXWATER_CACHE", spelt)
+            assert _cache.cache_disabled() is not _checks.env_flag("JAXWATER_CACHE", True)
+            assert _cache.default_cache_dir() == cache_env.parent / "xdg" / "jaxwater" / "jax"
+    monkeypatch.setenv("JAXWATER_CACHE", "maybe")
+    with pytest.raises(ValueError, match="must be one of 1/0"):
+        _checks.env_flag("JAXWATER_CACHE", True)  # a flag refuses it; the cache takes a folder
+    assert not _cache.cache_disabled()
+
+
+def test_cache_anything_else_is_a_folder_path(cache_env, monkeypatch):
+    from jaxwater.fit import _cache
+
+    monkeypatch.setenv("JAXWATER_CACHE", str(cache_env.parent / "mine"))
+    assert _cache.enable_compilation_cache() == cache_env.parent / "mine"
+    assert (cache_env.parent / "mine").is_dir()
+    # A word that is not an on/off word is a folder too (documented): "maybe" is ./maybe.
+    jax.config.update("jax_compilation_cache_dir", None)
+    monkeypatch.setenv("JAXWATER_CACHE", "maybe")
+    assert not _cache.cache_disabled()
+    assert _cache.default_cache_dir() == Path("maybe")
+    assert _cache.enable_compilation_cache() == Path("maybe")
+    assert (cache_env / "maybe").is_dir()
+
+
+@pytest.mark.parametrize(
+    ("mode", "who"), [(0o777, "others"), (0o770, "the group")], ids=["0777", "0770"]
+)
+def test_cache_folder_that_others_can_write_is_refused(cache_env, monkeypatch, capsys, mode, who):
+    from jaxwater.fit import _cache
+
+    folder = cache_env / "shared"
+    folder.mkdir()
+    folder.chmod(mode)
+    monkeypatch.setenv("JAXWATER_CACHE", str(folder))
+    assert _cache.enable_compilation_cache() is None
+    assert jax.config.jax_compilation_cache_dir is None
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert f"the cache folder {folder} cannot be used: {who} can write it (mode {mode:04o})" in err
+    assert f"chmod go-w {folder}" in err and "another folder" in err
+    assert "running without the compilation cache" in err
+    assert list(folder.iterdir()) == []  # nothing written there, not even the probe file
+    # once per folder and process
+    assert _cache.enable_compilation_cache() is None
+    assert capsys.readouterr().err == ""
+    # an explicit path is checked the same way
+    assert _cache.enable_compilation_cache(folder) is None
+    # after chmod go-w it is used
+    folder.chmod(mode & ~0o022)
+    assert _cache.enable_compilation_cache() == folder
+    assert jax.config.jax_compilation_cache_dir == str(folder)
+
+
+def test_cache_folder_only_you_can_write_is_used(cache_env, monkeypatch, capsys):
+    from jaxwater.fit import _cache
+
+    folder = cache_env / "private"
+    folder.mkdir()
+    folder.chmod(0o700)
+    monkeypatch.setenv("JAXWATER_CACHE", str(folder))
+    assert _cache.enable_compilation_cache() == folder
+    assert capsys.readouterr().err == ""
+    # a new folder is made 0700, whatever the umask
+    new = _cache.usable_cache_dir(cache_env / "new" / "jax")
+    assert new is not None and (new.stat().st_mode & 0o777) == 0o700
+
+
+_CACHE_CHILD = """
+import json, sys
+import jax, jax.numpy as jnp, numpy as np
+from jaxwater.fit import enable_compilation_cache
+
+hits = []
+jax.monitoring.register_event_listener(
+    lambda event, **kw: hits.append(event) if event.endswith("cache_hits") else None
+)
+enable_compilation_cache(sys.argv[1])
+x = np.linspace(0.0, 3.0, 16, dtype=np.float32)
+results = {}
+for k, name in enumerate(sys.argv[2:]):
+    def f(v, k=k):
+        return jnp.sin(v) * (k + 2.0) + jnp.cumsum(v)
+    f.__name__ = name
+    y = np.asarray(jax.jit(f)(x))
+    results[name] = bool(np.allclose(y, np.sin(x) * (k + 2.0) + np.cumsum(x), rtol=1e-5))
+print(json.dumps({"hits": len(hits), "correct": results}))
+"""
+
+
+def _run_cache_child(folder, names):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAXWATER_", "JAX_COMP"))}
+    root = str(Path(jw.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join([root, env.get("PYTHONPATH", "")])
+    env["PYTHONWARNINGS"] = "default"
+    out = subprocess.run(
+        [sys.executable, "-c", _CACHE_CHILD, str(folder), *names],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1]), out.stderr
+
+
+def test_damaged_cache_entries_warn_on_every_run_and_results_stay_right(tmp_path):
+    """What the README and `jaxwater.fit._cache` say, measured: fill the cache in one process,
+    damage each program's entry a different way, run again in new processes."""
+    import random
+    import shutil
+
+    damages = {
+        "f_truncated": lambda b: b[: len(b) // 2],
+        "f_empty": lambda b: b"",
+        "f_random": lambda b: random.Random(0).randbytes(len(b)),
+        "f_flip_first": lambda b: bytes([b[0] ^ 1]) + b[1:],
+        "f_flip_middle": lambda b: (
+            b[: len(b) // 2] + bytes([b[len(b) // 2] ^ 1]) + b[len(b) // 2 + 1 :]
+        ),
+        "f_flip_last": lambda b: b[:-1] + bytes([b[-1] ^ 1]),
+    }
+    names = [*damages, "f_intact"]
+    folder = tmp_path / "cache"
+    got, err = _run_cache_child(folder, names)
+    assert got == {"hits": 0, "correct": dict.fromkeys(names, True)}, err
+    entry = {n: next(folder.glob(f"jit_{n}-*-cache")) for n in names}
+    assert len(list(folder.glob("*-cache"))) == len(names)
+    for name, damage in damages.items():
+        entry[name].write_bytes(damage(entry[name].read_bytes()))
+    damaged = {n: entry[n].read_bytes() for n in names}
+    copy = tmp_path / "copy"
+    shutil.copytree(folder, copy)
+
+    for _ in range(2):  # every run warns again: JAX never replaces a damaged entry
+        got, err = _run_cache_child(folder, names)
+        assert got == {"hits": 1, "correct": dict.fromkeys(names, True)}, err  # f_intact hits
+        for name in damages:
+            assert (
+                f"UserWarning: Error reading persistent compilation cache entry for 'jit_{name}'"
+                in err
+            )
+        assert "jit_f_intact" not in err
+        assert {n: entry[n].read_bytes() for n in names} == damaged
+        assert len(list(folder.glob("*-cache"))) == len(names)
+
+    # The key holds the cache folder's path: a copy elsewhere is not read at all (no hit, no
+    # warning), and its programs are compiled and written there again under other keys.
+    got, err = _run_cache_child(copy, names)
+    assert got == {"hits": 0, "correct": dict.fromkeys(names, True)}, err
+    assert "Error reading persistent compilation cache" not in err
+    assert len(list(copy.glob("*-cache"))) == 2 * len(names)
 
 
 @pytest.mark.parametrize(
