@@ -30,6 +30,7 @@ __all__ = [
     "MAX_PUSH_FORCE",
     "MAX_STEPS",
     "MIN_DT",
+    "IndexRangeError",
     "NonFiniteError",
     "available_memory",
     "check_index",
@@ -116,8 +117,15 @@ def _first(a: np.ndarray, mask: np.ndarray) -> str:
     return f"{float(a[idx])!r} (at index {idx if len(idx) > 1 else idx[0]})"
 
 
+class IndexRangeError(IndexError, ValueError):
+    """An index outside its range (`check_index`): an IndexError, and a ValueError too (what
+    `check_index` raised before, so ``except ValueError`` still catches it)."""
+
+
 def check_index(name: str, indices, n: int) -> np.ndarray:
-    """Integer ``indices`` as an int64 array, each in [0, n); else an error naming them.
+    """Integer ``indices`` as an int64 array, each in [0, n); else an error naming them:
+    TypeError when they are not integers, IndexRangeError (IndexError) when one is out of
+    range.
 
     JAX clamps an index that is out of range, so an unchecked one silently reads another
     element (``probe(10**6)`` would record the last vertex).
@@ -128,13 +136,21 @@ def check_index(name: str, indices, n: int) -> np.ndarray:
         raise TypeError(f"{name} must be integers; got {indices!r}") from None
     if a.size == 0:
         return a.astype(np.int64)
+    if a.dtype == object and all(_is_int(x) for x in a.flat):
+        # Python ints beyond int64 (10**30): out of range, as n fits an int64
+        v = next(x for x in a.flat if not 0 <= x < n)
+        raise IndexRangeError(f"{name} must be in [0, {n}); got {int(v)}")
     if a.dtype == bool or not np.issubdtype(a.dtype, np.integer):
         raise TypeError(f"{name} must be integers; got {indices!r}")
     bad = (a < 0) | (a >= n)
     if bad.any():
         v = a[tuple(np.argwhere(bad)[0])] if a.ndim else a
-        raise ValueError(f"{name} must be in [0, {n}); got {int(v)}")
+        raise IndexRangeError(f"{name} must be in [0, {n}); got {int(v)}")
     return a.astype(np.int64)
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int | np.integer) and not isinstance(x, bool | np.bool_)
 
 
 def available_memory() -> int | None:

@@ -33,7 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._mesh import Mesh, float_dtype
+from ._checks import in_dtype
+from ._mesh import Mesh, _check_positive_finite, float_dtype
 
 __all__ = [
     "Boxes",
@@ -427,11 +428,34 @@ def unity_pool(
     """The paper's pool: three walls (left, right, far; inner faces at x = walls_x and
     z = wall_z, tops at wall_top) and a floor whose top is floor_y, around a grid of
     ``extent`` centred on the origin. ``thickness`` (world units) is how deep each box
-    reaches outwards (thick enough that a fast body cannot pass through in one step)."""
-    xl, xr = (float(v) for v in walls_x)
+    reaches outwards (thick enough that a fast body cannot pass through in one step).
+
+    Raises:
+        ValueError naming the argument: extent not a pair of finite sizes > 0, thickness not
+        finite and > 0, a wall or floor coordinate not finite, walls_x not left < right, or
+        floor_y not below wall_top. TypeError: not numbers.
+    """
+    th = _check_positive_finite("thickness", thickness, "> 0 (world units)")
+    try:
+        ex, ez = extent
+    except (TypeError, ValueError):
+        raise TypeError(f"extent must be a pair (size_x, size_z); got {extent!r}") from None
+    ex = 0.5 * _check_positive_finite("extent[0]", ex, "> 0 (world units)") + th
+    ez = 0.5 * _check_positive_finite("extent[1]", ez, "> 0 (world units)") + th
+    try:
+        xl, xr = walls_x
+    except (TypeError, ValueError):
+        raise TypeError(f"walls_x must be a pair (left, right); got {walls_x!r}") from None
+    for name, v in (
+        ("walls_x[0]", xl),
+        ("walls_x[1]", xr),
+        ("wall_z", wall_z),
+        ("wall_top", wall_top),
+        ("floor_y", floor_y),
+    ):
+        in_dtype(name, v, float_dtype(), "world units")
+    xl, xr = float(xl), float(xr)
     zf, top, fy = float(wall_z), float(wall_top), float(floor_y)
-    ex, ez = (0.5 * float(v) + thickness for v in extent)
-    th = float(thickness)
     if not xl < xr:
         raise ValueError(f"walls_x must be (left, right) with left < right; got {walls_x}")
     if not fy < top:

@@ -76,8 +76,17 @@ class Mesh(eqx.Module):
         return (self.origin[0], self.origin[0] + ex, self.origin[1], self.origin[1] + ez)
 
     def vertex_index(self, ix: int, iz: int) -> int:
-        """Index of grid vertex (ix, iz)."""
-        return ix * self.shape[1] + iz
+        """Index of grid vertex (ix, iz): ``ix * nz + iz``, for integers 0 <= ix < nx and
+        0 <= iz < nz (integer arrays give an array of indices).
+
+        Raises:
+            IndexError naming ix or iz when it is out of range; TypeError when not integers.
+        """
+        from ._checks import check_index
+
+        nx, nz = self.shape
+        out = check_index("ix", ix, nx) * nz + check_index("iz", iz, nz)
+        return int(out) if out.ndim == 0 else out
 
     def nearest_vertex(self, x: float, z: float) -> int:
         """Index of the rest vertex nearest to (x, z), clamped to the grid."""
@@ -186,8 +195,17 @@ def grid_mesh(size: tuple[float, float] = (15.0, 20.0), spacing: float = 0.5) ->
     )
 
 
+def _check_positions(mesh: Mesh, positions) -> None:
+    """``positions`` must be (V, 3) for ``mesh`` (a static shape: checked under jit too); JAX
+    clamps the triangles' indices into a shorter array, which would answer silently."""
+    shp = jnp.shape(positions)
+    if shp != (mesh.n_vertices, 3):
+        raise ValueError(f"positions must be ({mesh.n_vertices}, 3) for this mesh; got {shp}")
+
+
 def face_normals(mesh: Mesh, positions: Float[Array, "V 3"]) -> Float[Array, "T 3"]:
     """Unit normals of the triangles of ``positions`` (V, 3); upward for the rest grid."""
+    _check_positions(mesh, positions)
     p = positions[mesh.triangles]  # (T, 3, 3)
     n = jnp.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     return n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
@@ -195,6 +213,7 @@ def face_normals(mesh: Mesh, positions: Float[Array, "V 3"]) -> Float[Array, "T 
 
 def vertex_normals(mesh: Mesh, positions: Float[Array, "V 3"]) -> Float[Array, "V 3"]:
     """Area-weighted unit vertex normals of the deformed mesh ``positions`` (V, 3)."""
+    _check_positions(mesh, positions)
     p = positions[mesh.triangles]
     n = jnp.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # length = 2 * area
     acc = jnp.zeros_like(positions)
@@ -204,10 +223,24 @@ def vertex_normals(mesh: Mesh, positions: Float[Array, "V 3"]) -> Float[Array, "
 
 
 def flipped_triangles(mesh: Mesh, positions: Float[Array, "V 3"]) -> Int[Array, ""]:
-    """How many triangles of ``positions`` face downward (normal . y <= 0): inverted mesh."""
+    """How many triangles of ``positions`` face downward (normal . y <= 0): inverted mesh.
+
+    Raises:
+        ValueError: ``positions`` is not (V, 3) for the mesh, or (when concrete, not traced)
+        holds NaN or inf, where no triangle could be counted (traced, a triangle with a
+        NaN or inf corner counts as flipped).
+    """
+    _check_positions(mesh, positions)
+    if not isinstance(positions, jax.core.Tracer):
+        a = np.asarray(positions)
+        bad = ~np.isfinite(a)
+        if bad.any():
+            i = int(np.argwhere(bad)[0, 0])
+            raise ValueError(f"positions must be finite; vertex {i} is {a[i].tolist()}")
     p = positions[mesh.triangles]
     ny = jnp.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])[:, 1]
-    return jnp.sum(ny <= 0.0)
+    broken = ~jnp.all(jnp.isfinite(p), axis=(1, 2))  # traced: NaN or inf, counted as flipped
+    return jnp.sum((ny <= 0.0) | broken)
 
 
 def surface_at(

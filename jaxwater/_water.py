@@ -76,17 +76,51 @@ def largest_stable_dt(
 
     min(1/damping, 2/sqrt(spring + 8 wave_speed^2 / spacing^2)); with wave_speed = 0 this is
     min(1/damping, 2/sqrt(spring)), and with spring = 0 the CFL limit spacing / (sqrt(2) c).
-    ``spacing`` (the mesh's, world units) is needed only when wave_speed > 0.
+    ``spacing`` (the mesh's, world units) is needed only when wave_speed > 0. With spring,
+    damping and wave_speed all 0 nothing limits dt: the answer is inf.
+
+    Raises:
+        ValueError naming the parameter: spring, damping or wave_speed not a finite number
+        >= 0, spacing not finite and > 0, or a value that overflows or underflows the dtype
+        that runs (`float_dtype`, as `WaterParams` checks them). TypeError: not a number.
     """
-    stiff = spring
-    if wave_speed:
-        if spacing is None:
-            raise ValueError("largest_stable_dt needs the mesh spacing when wave_speed > 0")
-        stiff = spring + 8.0 * wave_speed**2 / spacing**2
-    limits = [2.0 / math.sqrt(stiff)] if stiff > 0 else []
-    if damping > 0:
-        limits.append(1.0 / damping)
-    return min(limits) if limits else math.inf
+    ft = float_dtype()
+    s = _stable_dt_arg("spring", spring, "per second squared", ft)
+    c = _stable_dt_arg("damping", damping, "per second", ft)
+    w = _stable_dt_arg("wave_speed", wave_speed, "world units per second", ft)
+    h = None if spacing is None else _stable_dt_arg("spacing", spacing, "world units", ft, 0.0)
+    if w > 0 and h is None:
+        raise ValueError("largest_stable_dt needs the mesh spacing when wave_speed > 0")
+    # sqrt(spring + 8 (c / h)^2) without squaring: c / h may be large (1e30 / 1e-30)
+    root = math.sqrt(s) if w == 0 else math.hypot(math.sqrt(s), math.sqrt(8.0) * (w / h))
+    limits = [2.0 / root] if root > 0 else []
+    if c > 0:
+        limits.append(1.0 / c)
+    out = min(limits) if limits else math.inf
+    if not out > 0:
+        raise ValueError(
+            f"wave_speed / spacing = {w!r} / {h!r} is too large: the stability limit "
+            "2 / sqrt(spring + 8 wave_speed^2 / spacing^2) underflows to 0"
+        )
+    return out
+
+
+def _stable_dt_arg(name: str, value, unit: str, dtype, above: float | None = None) -> float:
+    """One argument of `largest_stable_dt` as a float: a finite number >= 0 (> ``above``
+    when given) that survives the cast to ``dtype``; else an error naming it."""
+    allowed = "finite and >= 0" if above is None else f"finite and > {above:g}"
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.ndim != 0:
+        raise TypeError(f"{name} must be a number ({allowed}, {unit}); got {value!r}")
+    v = float(a)
+    ok = v >= 0 if above is None else v > above
+    if not (math.isfinite(v) and ok):
+        raise ValueError(f"{name} must be {allowed} ({unit}); got {value!r}")
+    _checks.in_dtype(name, v, dtype, unit)
+    return v
 
 
 _RULES = (  # name, unit, the allowed range (for the message), test on float64 values
@@ -534,14 +568,22 @@ def _rest_rows(mesh: Mesh, dtype) -> _Rest:
     return _Rest(r[:, 0], r[:, 1], r[:, 2], tuple(mesh.shape), float(mesh.spacing))
 
 
-def _check_state(mesh: Mesh, state: WaterState) -> None:
-    v = mesh.n_vertices
+def _check_state(mesh: Mesh | None, state: WaterState, finite: bool = True) -> None:
+    """The state's shapes, (V, 3) for the mesh (without one: displacement (V, 3) and velocity
+    like it; static, so also under jit), and with ``finite`` its values when concrete."""
+    if mesh is None:
+        shp = jnp.shape(state.displacement)
+        if len(shp) != 2 or shp[1] != 3:
+            raise ValueError(f"WaterState.displacement must be (V, 3); got {shp}")
+        v, want = shp[0], "like displacement"
+    else:
+        v, want = mesh.n_vertices, "for this mesh"
     for name in ("displacement", "velocity"):
         a = getattr(state, name)
-        shp = a.shape
+        shp = jnp.shape(a)
         if shp != (v, 3):
-            raise ValueError(f"WaterState.{name} must be ({v}, 3) for this mesh; got {shp}")
-        if _is_concrete(a):
+            raise ValueError(f"WaterState.{name} must be ({v}, 3) {want}; got {shp}")
+        if finite and _is_concrete(a):
             bad = ~np.isfinite(np.asarray(a))
             if bad.any():
                 i = int(np.argwhere(bad)[0, 0])
@@ -848,7 +890,12 @@ def energy(params: WaterParams, state: WaterState, mesh: Mesh | None = None) -> 
 
     With a ``mesh`` and the wave term on, plus the wave term's potential
     0.5 c^2 sum over grid edges (u_y difference / spacing)^2 (reflecting walls add nothing).
+
+    Raises:
+        ValueError: displacement and velocity are not both (V, 3), with V the mesh's vertex
+        count when a mesh is given.
     """
+    _check_state(mesh, state, finite=False)  # shapes only: a diverged state's energy is NaN
     u, v = state.displacement, state.velocity
     e = 0.5 * jnp.sum(v * v) + 0.5 * params.spring * jnp.sum(u * u)
     if mesh is not None and params.waves:

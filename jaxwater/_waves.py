@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._checks import in_dtype
 from ._mesh import float_dtype
 
 __all__ = ["Waves", "wave_gradient", "wave_height", "wave_height_np", "wave_rate"]
@@ -53,6 +54,10 @@ class Waves(eqx.Module):
         if w > MAX_WAVES:
             raise ValueError(f"Waves: at most {MAX_WAVES} components are allowed; got {w}")
         dt = float_dtype()
+        for name, a in zip(names, arrs, strict=True):  # the values that run: 1e39 is inf in f32
+            in_dtype(f"Waves.{name}", a, dt)
+        # the height is at most sum |A_j|: it must not overflow either
+        in_dtype("the sum of |Waves.amplitude|", np.abs(arrs[0]).sum(), dt)
         self.amplitude, self.kx, self.kz, self.omega, self.phase = (
             jnp.asarray(a, dtype=dt) for a in arrs
         )

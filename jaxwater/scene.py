@@ -212,10 +212,30 @@ class Controls(eqx.Module):
         return cls(np.concatenate(rows, axis=0) if rows else np.zeros((0, 2)))
 
     def with_click(self, step: int, point, force: float, n: int = 1) -> Controls:
-        """A copy with a click of ``force`` at ``point`` (3,) held for n steps from ``step``."""
+        """A copy with a click of ``force`` at ``point`` (3,) held for n steps from ``step``.
+
+        Raises:
+            IndexError: ``step`` not in [0, n_steps). ValueError: ``n`` not an int >= 1 with
+            step + n <= n_steps, or ``point`` not 3 numbers; the new controls refuse a
+            ``point`` that is not finite and a ``force`` out of [0, MAX_CLICK_FORCE] newtons.
+        """
+        total = self.n_steps
+        step = int(_checks.check_index("step", step, total))
+        n = _check_steps("n", n, 1)
+        if step + n > total:
+            raise ValueError(
+                f"n must be in [1, {total - step}] (the click must end by the last step, "
+                f"{total} steps from step {step}); got {n}"
+            )
+        try:
+            p = np.asarray(point, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"point must be 3 numbers (x, y, z); got {point!r}") from None
+        if p.shape != (3,):
+            raise ValueError(f"point must be 3 numbers (x, y, z); got shape {p.shape}")
         cp = np.array(self.click_points)
         cf = np.array(self.click_forces)
-        cp[step : step + n] = np.asarray(point, dtype=float)
+        cp[step : step + n] = p
         cf[step : step + n] = float(force)
         return Controls(self.move, cp, cf)
 
@@ -229,7 +249,13 @@ def key_move(held, forward_xz=(0.0, -1.0)) -> np.ndarray:
         if k in MOVE_KEYS:
             r, f = MOVE_KEYS[k]
             right, fwd = right + r, fwd + f
-    fx, fz = float(forward_xz[0]), float(forward_xz[1])
+    try:
+        f = np.asarray(forward_xz, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"forward_xz must be 2 numbers (x, z); got {forward_xz!r}") from None
+    if f.shape != (2,) or not np.all(np.isfinite(f)):
+        raise ValueError(f"forward_xz must be 2 finite numbers (x, z); got {forward_xz!r}")
+    fx, fz = float(f[0]), float(f[1])
     norm = math.hypot(fx, fz)
     fx, fz = (0.0, -1.0) if norm < 1e-9 else (fx / norm, fz / norm)
     # right of forward (fx, fz) seen from above (y up) is (-fz, fx).
