@@ -18,6 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from ._checks import check_index
+
 __all__ = [
     "Mesh",
     "face_normals",
@@ -82,8 +84,6 @@ class Mesh(eqx.Module):
         Raises:
             IndexError naming ix or iz when it is out of range; TypeError when not integers.
         """
-        from ._checks import check_index
-
         nx, nz = self.shape
         out = check_index("ix", ix, nx) * nz + check_index("iz", iz, nz)
         return int(out) if out.ndim == 0 else out
