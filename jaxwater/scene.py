@@ -737,6 +737,26 @@ def _to_scene_state(rows, bs, t) -> SceneState:
     return SceneState(water=_from_rows(rows), bodies=bs, t=t)
 
 
+def _check_record_memory(scene, state, record, n_out, n_steps, every):
+    """Refuse up front records that cannot fit in memory (they are returned whole): one
+    record's size from `jax.eval_shape` of the record itself (no step is run), times
+    ``n_out``."""
+    if record is None or n_out == 0:
+        return
+    one = jax.eval_shape(lambda s: _record(record, scene, _to_rows(s.water), s.bodies, s.t), state)
+    per = sum(
+        math.prod(leaf.shape) * np.dtype(leaf.dtype).itemsize
+        for leaf in jax.tree_util.tree_leaves(one)
+    )
+    name = f"record={record!r}" if isinstance(record, str) else "record=<function>"
+    _checks.check_memory(
+        float(n_out) * per,
+        f"simulate(..., {n_steps}, {name}, record_every={every})",
+        "record less (record='bodies', a function of the state, or None), record every "
+        "k-th step (record_every=k), or run fewer steps",
+    )
+
+
 def _record(record, scene, rows, bs, t):
     if record is None:
         return None
@@ -795,6 +815,7 @@ def simulate(
         raise ValueError(f"record must be 'state', 'bodies', None or a function; got {record!r}")
     state = scene.initial_state() if state is None else state
     _check_state(scene, state)
+    _check_record_memory(scene, state, record, n_steps // every, n_steps, every)
     leaves = jax.tree_util.tree_leaves((scene, controls, state))
     if all(_is_concrete(a) for a in leaves) and all(
         np.ndim(getattr(scene.params, k)) == 0 for k in _PARAM_NAMES

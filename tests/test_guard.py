@@ -129,6 +129,24 @@ def test_memory_is_checked_up_front(monkeypatch):
         jw.grid_mesh((15.0, 20.0), 0.003)
 
 
+def test_a_scene_record_is_checked_up_front(monkeypatch):
+    """The README's promise, for `scene.simulate` too: a record that would not fit in memory
+    is refused before any step, with the amount it needs (the hostile-user probe found
+    simulate(pool, Controls.idle(10**6)) failing after 34 s with RESOURCE_EXHAUSTED: 28.5 GiB
+    of records). The size is the record's own (`jax.eval_shape`), whatever its kind."""
+    monkeypatch.setattr(_checks, "available_memory", lambda: 2**30)
+    pool = S.paper_pool()
+    with pytest.raises(
+        ValueError, match=r"record='state', record_every=1\) needs about 28\.\d GiB of memory"
+    ):
+        S.simulate(pool, S.Controls.idle(10**6))
+    with pytest.raises(ValueError, match=r"record=<function>.*needs about 1\.4 GiB.*every k-th"):
+        S.simulate(pool, S.Controls.idle(10**5), record=lambda sc, st: st.water.displacement)
+    # what fits runs: every 1000th state of 2000 steps is 2 records
+    _, rec = S.simulate(pool, S.Controls.idle(2000), record_every=1000)
+    assert rec.water.displacement.shape == (2, pool.mesh.n_vertices, 3)
+
+
 def test_a_nan_frame_is_not_written(tmp_path):
     frame = np.full((8, 8, 3), 0.5)
     frame[2, 3, 1] = np.nan
