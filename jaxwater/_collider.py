@@ -34,7 +34,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._checks import in_dtype
-from ._mesh import Mesh, _check_positive_finite, float_dtype
+from ._mesh import Mesh, check_positive_finite, float_dtype
 
 __all__ = [
     "Boxes",
@@ -435,13 +435,13 @@ def unity_pool(
         finite and > 0, a wall or floor coordinate not finite, walls_x not left < right, or
         floor_y not below wall_top. TypeError: not numbers.
     """
-    th = _check_positive_finite("thickness", thickness, "> 0 (world units)")
+    th = check_positive_finite("thickness", thickness, "> 0 (world units)")
     try:
         ex, ez = extent
     except (TypeError, ValueError):
         raise TypeError(f"extent must be a pair (size_x, size_z); got {extent!r}") from None
-    ex = 0.5 * _check_positive_finite("extent[0]", ex, "> 0 (world units)") + th
-    ez = 0.5 * _check_positive_finite("extent[1]", ez, "> 0 (world units)") + th
+    ex = 0.5 * check_positive_finite("extent[0]", ex, "> 0 (world units)") + th
+    ez = 0.5 * check_positive_finite("extent[1]", ez, "> 0 (world units)") + th
     try:
         xl, xr = walls_x
     except (TypeError, ValueError):

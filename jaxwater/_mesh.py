@@ -18,10 +18,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._checks import check_index
+from ._checks import check_index, check_memory, in_dtype
 
 __all__ = [
     "Mesh",
+    "check_positive_finite",
     "face_normals",
     "flipped_triangles",
     "float_dtype",
@@ -101,16 +102,16 @@ MAX_VERTICES = 50_000_000
 BYTES_PER_VERTEX = 256
 
 
-def _check_positive_finite(name: str, value: float, allowed: str = "> 0") -> float:
-    """``value`` as a float, or a TypeError/ValueError naming ``name`` and the allowed range."""
+def check_positive_finite(name: str, value: float, allowed: str = "> 0") -> float:
+    """``value`` as a float, or a TypeError/ValueError naming ``name`` and the allowed range;
+    checked in the dtype that runs (`float_dtype`). Shared by the mesh, the bodies and the
+    pool's boxes (an internal interface: no underscore)."""
     try:
         v = float(value)
     except (TypeError, ValueError):
         raise TypeError(f"{name} must be a number ({allowed}); got {value!r}") from None
     if not math.isfinite(v) or v <= 0.0:
         raise ValueError(f"{name} must be finite and {allowed}; got {value!r}")
-    from ._checks import in_dtype
-
     in_dtype(name, v, float_dtype())  # the value that runs: not inf or 0 in float32
     return v
 
@@ -123,13 +124,13 @@ def grid_shape(size: tuple[float, float], spacing: float) -> tuple[int, int]:
         smaller than one cell, more than MAX_VERTICES vertices, or more than the memory
         available (about BYTES_PER_VERTEX bytes a vertex).
     """
-    spacing = _check_positive_finite("spacing", spacing, "> 0 (world units)")
+    spacing = check_positive_finite("spacing", spacing, "> 0 (world units)")
     try:
         sx, sz = size
     except (TypeError, ValueError):
         raise TypeError(f"size must be a pair (size_x, size_z); got {size!r}") from None
-    sx = _check_positive_finite("size[0]", sx, f">= spacing ({spacing})")
-    sz = _check_positive_finite("size[1]", sz, f">= spacing ({spacing})")
+    sx = check_positive_finite("size[0]", sx, f">= spacing ({spacing})")
+    sz = check_positive_finite("size[1]", sz, f">= spacing ({spacing})")
     for name, s in (("size[0]", sx), ("size[1]", sz)):
         if s < spacing * (1 - 1e-9):
             raise ValueError(f"{name} must be at least one cell (>= spacing = {spacing}); got {s}")
@@ -145,8 +146,6 @@ def grid_shape(size: tuple[float, float], spacing: float) -> tuple[int, int]:
         raise ValueError(
             f"size / spacing gives {nx} x {nz} vertices; at most {MAX_VERTICES:.0e} are allowed"
         )
-    from ._checks import check_memory
-
     check_memory(
         nx * nz * BYTES_PER_VERTEX,
         f"grid_mesh(size={size!r}, spacing={spacing!r}) ({nx} x {nz} vertices)",

@@ -25,7 +25,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ._checks import MAX_MASS, in_dtype
 from ._kinds import BOX, CAPSULE, PINK, PURPLE, SPHERE
-from ._mesh import _check_positive_finite as _positive
+from ._mesh import check_positive_finite as _positive
 from ._mesh import float_dtype
 
 __all__ = [
